@@ -1,0 +1,1 @@
+"""Messages, key expressions, codec and scene model of hapticflow: the contract between services."""

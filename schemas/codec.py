@@ -1,0 +1,122 @@
+"""The one msgpack codec: ``encode`` a model, ``decode`` bytes into a validated model.
+
+Every adapter uses this pair and no core ever does. ``decode`` raises ``DecodeError`` whose
+``reason`` is one of ``REASONS`` and whose message names the offending value.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, TypeVar
+
+import msgpack
+from pydantic import BaseModel, ValidationError
+
+ENCODING_PREFIX = "application/msgpack"
+REASONS = (
+    "undecodable",  # not msgpack at all, or truncated
+    "not_a_map",  # msgpack, but not a map of fields
+    "non_finite",  # a NaN or an infinity anywhere in the payload
+    "schema",  # a map that violates the model (missing, extra or mistyped fields)
+    "wrong_cell",  # a valid message for another cell than the one served
+    "duplicate_seq",  # the same seq again from the same publisher
+    "out_of_order",  # a seq lower than one already seen
+    "unknown_key",  # a key expression that carries no known model
+)
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class DecodeError(ValueError):
+    """A payload that cannot become a message; ``reason`` is one of ``REASONS``."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        assert reason in REASONS, reason
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+def encoding_for(model: type[BaseModel]) -> str:
+    """Zenoh encoding string, e.g. ``application/msgpack;HandPrediction/1``."""
+    return f"{ENCODING_PREFIX};{model.schema_id()}"  # type: ignore[attr-defined]
+
+
+def encode(message: BaseModel) -> bytes:
+    data: bytes = msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+    return data
+
+
+def _preview(payload: bytes, limit: int = 32) -> str:
+    head = payload[:limit]
+    return repr(head) + ("…" if len(payload) > limit else "") + f" ({len(payload)} bytes)"
+
+
+def _find_non_finite(value: Any, path: str = "") -> str | None:
+    if isinstance(value, float):
+        return None if math.isfinite(value) else path or "<root>"
+    if isinstance(value, dict):
+        for k, v in value.items():
+            found = _find_non_finite(v, f"{path}.{k}" if path else str(k))
+            if found:
+                return found
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            found = _find_non_finite(v, f"{path}[{i}]")
+            if found:
+                return found
+    return None
+
+
+def _lookup(value: Any, path: str) -> Any:
+    current = value
+    for part in path.replace("[", ".").replace("]", "").split("."):
+        if not part:
+            continue
+        current = current[int(part)] if isinstance(current, list) else current[part]
+    return current
+
+
+def unpack(payload: bytes) -> dict[str, Any]:
+    """msgpack bytes → a plain field map, with the reasons ``undecodable``/``not_a_map``/``non_finite``."""
+    try:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise DecodeError("undecodable", f"{type(exc).__name__} on payload {_preview(payload)}") from None
+    if not isinstance(obj, dict):
+        raise DecodeError("not_a_map", f"payload is a msgpack {type(obj).__name__}: {_preview(payload)}")
+    bad = _find_non_finite(obj)
+    if bad is not None:
+        raise DecodeError("non_finite", f"field {bad} = {_lookup(obj, bad)!r}")
+    return obj
+
+
+def decode(payload: bytes, model: type[M]) -> M:
+    """Bytes → validated ``model`` instance, or ``DecodeError``."""
+    fields = unpack(payload)
+    try:
+        return model.model_validate(fields)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "<root>"
+        raise DecodeError(
+            "schema",
+            f"{model.__name__}.{where}: {first['msg']} (got {first.get('input')!r}; {exc.error_count()} error(s))",
+        ) from None
+
+
+def encode_attachment(pub_wall: float) -> bytes:
+    """The Zenoh attachment of every sample: the wall time of publication."""
+    data: bytes = msgpack.packb({"pub_wall": pub_wall})
+    return data
+
+
+def decode_attachment(raw: bytes | None) -> float | None:
+    """Publication wall time from an attachment, None if absent or malformed."""
+    if not raw:
+        return None
+    try:
+        value = msgpack.unpackb(raw)["pub_wall"]
+    except Exception:
+        return None
+    return float(value) if isinstance(value, int | float) and math.isfinite(value) else None

@@ -1,0 +1,101 @@
+"""Key expressions of hapticflow, defined once, each next to the model it carries.
+
+Layout: ``hri/<cell>/<stage>/<stream>``; liveliness ``hri/<cell>/alive/<service>``; queryables
+``hri/<cell>/<service>/config`` and ``hri/<cell>/<service>/status``. A cell may be ``*`` in a
+subscription to serve many cells from one process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pydantic import BaseModel
+
+from schemas.messages import (
+    ExecutorEvent,
+    HandPrediction,
+    Message,
+    RobotState,
+    ServiceConfig,
+    ServiceStatus,
+    TargetDecision,
+    TrackerFrame,
+    TrialInfo,
+    TrialSummary,
+)
+
+ROOT = "hri"
+DEFAULT_CELL = "cell0"
+SERVICES = ("tracker_bridge", "predictor", "selector", "executor", "recorder")
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One published stream: ``hri/<cell>/<stage>/<name>`` carrying ``model``."""
+
+    stage: str
+    name: str
+    model: type[Message]
+
+    @property
+    def suffix(self) -> str:
+        return f"{self.stage}/{self.name}"
+
+    def key(self, cell: str) -> str:
+        return f"{ROOT}/{cell}/{self.suffix}"
+
+
+TRACKER_FRAME = Stream("tracker", "frame", TrackerFrame)
+TRACKER_TRIAL = Stream("tracker", "trial", TrialInfo)
+PREDICTOR_HAND = Stream("predictor", "hand", HandPrediction)
+SELECTOR_TARGET = Stream("selector", "target", TargetDecision)
+EXECUTOR_STATE = Stream("executor", "state", RobotState)
+EXECUTOR_EVENT = Stream("executor", "event", ExecutorEvent)
+RECORDER_TRIAL = Stream("recorder", "trial", TrialSummary)
+
+STREAMS: tuple[Stream, ...] = (
+    TRACKER_FRAME,
+    TRACKER_TRIAL,
+    PREDICTOR_HAND,
+    SELECTOR_TARGET,
+    EXECUTOR_STATE,
+    EXECUTOR_EVENT,
+    RECORDER_TRIAL,
+)
+_BY_SUFFIX: dict[str, type[BaseModel]] = {s.suffix: s.model for s in STREAMS}
+_REPLIES: dict[str, type[BaseModel]] = {"config": ServiceConfig, "status": ServiceStatus}
+
+
+def all_streams(cell: str = "*") -> str:
+    return f"{ROOT}/{cell}/**"
+
+
+def liveliness(cell: str, service: str) -> str:
+    return f"{ROOT}/{cell}/alive/{service}"
+
+
+def config_key(cell: str, service: str) -> str:
+    return f"{ROOT}/{cell}/{service}/config"
+
+
+def status_key(cell: str, service: str) -> str:
+    return f"{ROOT}/{cell}/{service}/status"
+
+
+@dataclass(frozen=True)
+class ParsedKey:
+    cell: str
+    suffix: str
+    model: type[BaseModel] | None
+
+
+def parse_key(key: str) -> ParsedKey:
+    """Split a concrete key into cell and stream and name the model it carries (None if unknown)."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != ROOT:
+        return ParsedKey(cell="", suffix=str(key), model=None)
+    cell, suffix = parts[1], f"{parts[2]}/{parts[3]}"
+    model = _BY_SUFFIX.get(suffix)
+    if model is None and parts[2] in SERVICES:
+        model = _REPLIES.get(parts[3])
+    return ParsedKey(cell=cell, suffix=suffix, model=model)

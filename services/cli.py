@@ -1,0 +1,139 @@
+"""The ``hapticflow`` command: serve a service, manage sessions, export schemas, query status."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(help="hapticflow: encountered-type haptics pipeline over Zenoh.", no_args_is_help=True,
+                  add_completion=False,
+                  pretty_exceptions_enable=False)
+schemas_app = typer.Typer(help="Message schemas.", no_args_is_help=True)
+sessions_app = typer.Typer(help="Recorded sessions: generate, import, inspect.", no_args_is_help=True)
+app.add_typer(schemas_app, name="schemas")
+app.add_typer(sessions_app, name="sessions")
+
+SERVICES = ("router", "tracker_bridge", "predictor", "selector", "executor", "recorder")
+
+
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
+                               "help_option_names": []})
+def serve(ctx: typer.Context, service: Annotated[str, typer.Argument(help=f"One of {', '.join(SERVICES)}.")]) -> None:
+    """Run one service; the remaining flags go to its settings (try `serve predictor --help`)."""
+    if service not in SERVICES:
+        raise typer.BadParameter(f"unknown service {service!r}; known: {', '.join(SERVICES)}")
+    module = importlib.import_module(f"services.{service}.__main__")
+    module.main(list(ctx.args))
+
+
+@schemas_app.command("export")
+def schemas_export(out_dir: Path) -> None:
+    """Write the JSON Schema of every message to OUT_DIR (for C#, Rust or any other peer)."""
+    from schemas.export import export_json_schemas
+
+    for path in export_json_schemas(out_dir):
+        typer.echo(path)
+
+
+@sessions_app.command("import")
+def sessions_import(
+    csv_file: Path,
+    out: Annotated[Path, typer.Option("--out", help="The MCAP session to write.")],
+    session_id: Annotated[str | None, typer.Option(help="Session id (default: the file's stem).")] = None,
+    report: Annotated[Path | None, typer.Option(help="Also write the row-by-row report here.")] = None,
+) -> None:
+    """Import a tracker CSV (t,hand_x,hand_y,hand_z[,...]) into a session file, with a report."""
+    from services.tracker_bridge.importer import read_tracker_csv, write_report
+    from services.tracker_bridge.sessions import write_session
+
+    trials, rep = read_tracker_csv(csv_file)
+    typer.echo(rep.to_text(limit=50))
+    if report:
+        write_report([rep], report)
+    if not trials:
+        typer.echo("no samples to write", err=True)
+        raise typer.Exit(1)
+    write_session(out, session_id or csv_file.stem, trials, metadata={"imported_from": csv_file.name})
+    typer.echo(f"wrote {out}: {len(trials)} trial(s), {sum(len(t.samples) for t in trials)} frames")
+
+
+@sessions_app.command("check-reach")
+def sessions_check_reach(
+    path: Path,
+    fmt: Annotated[str, typer.Option("--format", help="kinesis or assembly.")] = "kinesis",
+    rate: Annotated[float | None, typer.Option(help="Sampling rate, Hz, where the file has no time base.")] = None,
+    limit: Annotated[int | None, typer.Option(help="Show at most this many problems.")] = None,
+) -> None:
+    """Read a real reach recording and print what was wrong with it, row by row."""
+    from services.tracker_bridge.importer import read_assembly, read_kinesis
+
+    try:
+        if fmt == "kinesis":
+            _, rep = read_kinesis(path, rate)
+        elif fmt == "assembly":
+            _, rep = read_assembly(path, rate or 30.0)
+        else:
+            raise typer.BadParameter(f"unknown format {fmt!r}; known: kinesis, assembly")
+    except ValueError as err:
+        typer.echo(f"refused: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(rep.to_text(limit=limit))
+
+
+@sessions_app.command("generate")
+def sessions_generate(
+    out_dir: Annotated[Path, typer.Option(help="Where to write the bundled sessions.")] = Path("sessions"),
+    seed: Annotated[int | None, typer.Option(help="Seed of the synthetic participants.")] = None,
+) -> None:
+    """Regenerate the bundled sessions (synthetic participants and the real kinesis reaches)."""
+    from services.tracker_bridge.bundle import generate_bundle
+
+    for path in generate_bundle(out_dir, seed):
+        typer.echo(path)
+
+
+@sessions_app.command("inspect")
+def sessions_inspect(path: Path) -> None:
+    """Channels and message counts of a session or recording (MCAP)."""
+    from services.runtime.recording import describe, read_metadata
+
+    info = describe(path)
+    try:
+        info["metadata"] = read_metadata(path)
+    except Exception as err:  # a recording cut short has no summary section
+        info["metadata"] = f"unavailable: {err}"
+    typer.echo(json.dumps(info, indent=2))
+
+
+@app.command()
+def status(
+    cell: Annotated[str, typer.Option(help="Cell to ask.")] = "cell0",
+    service: Annotated[str, typer.Option(help="Service name or *.")] = "*",
+    what: Annotated[str, typer.Option(help="status or config.")] = "status",
+    connect: Annotated[str, typer.Option(help="Router endpoint.")] = "tcp/127.0.0.1:7447",
+    timeout: Annotated[float, typer.Option(help="Seconds to wait for replies.")] = 3.0,
+) -> None:
+    """Ask services for their counters (or running settings) and print them as JSON."""
+    from schemas.zenoh_cli_decoder import decode_to_dict
+    from services.runtime.session import open_session
+
+    with open_session("client", [connect]) as session:
+        replies = session.get(f"hri/{cell}/{service}/{what}", timeout=timeout)
+        for reply in replies:
+            if reply.ok is not None:
+                typer.echo(json.dumps(decode_to_dict(str(reply.ok.key_expr), reply.ok.payload.to_bytes())))
+            else:
+                typer.echo(f"error reply: {reply.err.payload.to_bytes()!r}", err=True)
+
+
+def main() -> None:
+    app(prog_name="hapticflow")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""Executor core, kinematic stand-in: the prop moves straight toward the latest target at 0.25 m/s.
+
+Time is the frames' session time: ``step(stamp, target)`` advances the simulation to ``stamp``.
+A gap in targets longer than ``stale_timeout_s`` is not bridged by motion: the robot holds, and
+resumes only from the next fresh target. The pybullet UR5 replaces this class in its own issue.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from schemas.messages import Vec3
+from schemas.scene import Scene
+
+EventKind = Literal["segment_start", "arrived", "hold", "resume", "protective_stop"]
+ARRIVAL_TOLERANCE_M = 1e-3
+
+
+@dataclass(frozen=True)
+class Event:
+    kind: EventKind
+    point_from: int | None
+    point_to: int | None
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class RobotSnapshot:
+    prop: Vec3
+    moving: bool
+    segment_from: int | None
+    segment_to: int | None
+    target: int | None
+    human_distance_m: float
+    events: tuple[Event, ...] = field(default_factory=tuple)
+
+
+class KinematicExecutor:
+    name = "kinematic"
+
+    def __init__(self, scene: Scene, speed_m_s: float = 0.25, stale_timeout_s: float = 0.5) -> None:
+        if speed_m_s <= 0:
+            raise ValueError(f"speed must be positive, got {speed_m_s}")
+        self.scene = scene
+        self.speed = speed_m_s
+        self.stale_timeout_s = stale_timeout_s
+        self.prop: Vec3 | None = None
+        self.at_point: int | None = None
+        self.segment: tuple[int | None, int] | None = None
+        self.last_stamp: float | None = None
+        self.holding = False
+
+    def step(self, stamp: float, target: int) -> RobotSnapshot:
+        goal = self.scene.point(target).position
+        events: list[Event] = []
+        if self.prop is None:  # the robot starts where it is first sent
+            self.prop, self.at_point, self.last_stamp = goal, target, stamp
+        assert self.last_stamp is not None
+        dt = stamp - self.last_stamp
+        if dt < 0:
+            raise ValueError(f"stamp {stamp} before the previous {self.last_stamp}")
+        if dt > self.stale_timeout_s:
+            if not self.holding:
+                events.append(Event("hold", self.at_point, target, f"no target for {dt:.3f} s"))
+            events.append(Event("resume", self.at_point, target, "fresh target"))
+            dt = 0.0  # never move on the stale interval
+        self.holding = False
+        self.last_stamp = stamp
+        if self.segment is None or self.segment[1] != target:
+            if math.dist(self.prop, goal) > ARRIVAL_TOLERANCE_M:
+                self.segment = (self.at_point, target)
+                self.at_point = None
+                events.append(Event("segment_start", self.segment[0], target))
+        remaining = math.dist(self.prop, goal)
+        travel = self.speed * dt
+        if remaining <= travel or remaining <= ARRIVAL_TOLERANCE_M:
+            if self.at_point != target:
+                events.append(Event("arrived", self.segment[0] if self.segment else None, target))
+            self.prop, self.at_point, self.segment = goal, target, None
+        else:
+            f = travel / remaining
+            self.prop = tuple(p + (g - p) * f for p, g in zip(self.prop, goal, strict=True))  # type: ignore[assignment]
+        assert self.prop is not None
+        return RobotSnapshot(
+            prop=self.prop,
+            moving=self.segment is not None,
+            segment_from=self.segment[0] if self.segment else None,
+            segment_to=self.segment[1] if self.segment else None,
+            target=target,
+            human_distance_m=self.scene.human_distance(self.prop),
+            events=tuple(events),
+        )

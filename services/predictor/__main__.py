@@ -1,0 +1,58 @@
+"""Predictor service: one ``HandPrediction`` per tracker frame (``hapticflow serve predictor``)."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from typing import Literal
+
+from pydantic import Field
+
+from schemas import keys
+from schemas.codec import DecodeError
+from schemas.messages import HandPrediction, TrackerFrame
+from services.predictor.core import InputError, PredictorCore, make_model
+from services.runtime import Node, Received
+from services.runtime.lineage import lineage
+from services.runtime.service import CellPublishers, serve
+from services.runtime.settings import ServiceSettings, settings_config
+
+
+class PredictorSettings(ServiceSettings):
+    model_config = settings_config("predictor")
+    model: Literal["cv", "none"] = "cv"
+    window_s: float = Field(default=2.0, gt=0, description="Sliding window, s (paper: 2.0 s = 68 frames).")
+    horizon_frac: float = Field(default=0.15, ge=0, le=1, description="Horizon as a fraction of the window.")
+    cv_samples: int = Field(default=5, ge=2, description="Samples in the constant-velocity fit.")
+
+
+def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
+    horizon_s = settings.window_s * settings.horizon_frac
+    core = PredictorCore(make_model(settings.model, settings.cv_samples), settings.window_s, horizon_s)
+    out = CellPublishers(node, keys.PREDICTOR_HAND)
+
+    def on_frame(frame: TrackerFrame, received: Received) -> None:
+        try:
+            p = core.step(frame.cell, frame.session, frame.trial, frame.stamp, frame.hand, frame.hand_velocity)
+        except InputError as err:
+            node.reject(received.key, DecodeError("out_of_order", str(err)))
+            return
+        header = lineage(frame, received, out.next_seq(frame.cell))
+        out[frame.cell].put(
+            HandPrediction(
+                **header, model=core.model.name, valid=p.valid, mean=p.mean, variance=p.variance,
+                window_s=settings.window_s, horizon_s=horizon_s, fit_ms=p.fit_ms,
+                hyperparameters=p.hyperparameters,
+            )
+        )
+
+    node.subscribe(keys.TRACKER_FRAME, on_frame)
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    serve("predictor", PredictorSettings, build, argv)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

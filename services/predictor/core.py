@@ -1,0 +1,131 @@
+"""Predictor core: a sliding window of the hand per cell and a model that extrapolates it.
+
+Plain values in (time, hand, optional tracker velocity), a ``Prediction`` out; no Zenoh. The
+window is kept in session time, so a dropped tracker frame leaves a gap in time instead of
+shifting the horizon. Baselines here: ``none`` (hold the last sample) and ``cv`` (constant
+velocity by least squares over the last few samples); the GP models plug into the same interface.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from schemas.messages import Vec3
+
+
+class InputError(ValueError):
+    """An input the core refuses; ``reason`` is counted by the adapter."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Prediction:
+    valid: bool
+    mean: Vec3
+    variance: Vec3
+    fit_ms: float
+    hyperparameters: dict[str, float] = field(default_factory=dict)
+
+
+class Model(Protocol):
+    name: str
+
+    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction: ...
+
+
+def _vec(a: np.ndarray) -> Vec3:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+class HoldModel:
+    """``none``: the hand stays where it is."""
+
+    name = "none"
+
+    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
+        return Prediction(True, _vec(x[-1]), (0.0, 0.0, 0.0), 0.0)
+
+
+class ConstantVelocityModel:
+    """``cv``: velocity from a least-squares line over the last ``samples`` points, per axis."""
+
+    name = "cv"
+
+    def __init__(self, samples: int = 5) -> None:
+        if samples < 2:
+            raise ValueError(f"cv needs at least 2 samples, got {samples}")
+        self.samples = samples
+
+    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
+        if len(t) < 2:
+            return Prediction(False, _vec(x[-1]), (0.0, 0.0, 0.0), 0.0)
+        tt, xx = t[-self.samples:], x[-self.samples:]
+        dt = tt - tt[-1]
+        design = np.column_stack([np.ones_like(dt), dt])
+        coef, *_ = np.linalg.lstsq(design, xx, rcond=None)  # rows: position at t_last, velocity
+        mean = coef[0] + coef[1] * horizon_s
+        resid = xx - design @ coef
+        dof = max(len(tt) - 2, 1)
+        noise = (resid**2).sum(axis=0) / dof
+        spread = float(((dt - dt.mean()) ** 2).sum()) or 1.0
+        # variance of intercept + h·slope for an ordinary least-squares line
+        var = noise * (1.0 / len(tt) + (horizon_s - dt.mean()) ** 2 / spread)
+        return Prediction(True, _vec(mean), _vec(var), 0.0, {"vx": float(coef[1, 0]), "vy": float(coef[1, 1]),
+                                                              "vz": float(coef[1, 2])})
+
+
+def make_model(name: str, cv_samples: int = 5) -> Model:
+    if name == "none":
+        return HoldModel()
+    if name == "cv":
+        return ConstantVelocityModel(cv_samples)
+    raise ValueError(f"unknown predictor model {name!r}; known: none, cv")
+
+
+@dataclass
+class _Track:
+    key: tuple[str, int]
+    t: deque[float] = field(default_factory=deque)
+    x: deque[Vec3] = field(default_factory=deque)
+    v: deque[Vec3 | None] = field(default_factory=deque)
+
+
+class PredictorCore:
+    """One window per cell; the window restarts when a new trial (or session) begins."""
+
+    def __init__(self, model: Model, window_s: float, horizon_s: float) -> None:
+        if window_s <= 0 or horizon_s < 0:
+            raise ValueError(f"window {window_s} s and horizon {horizon_s} s must be positive")
+        self.model = model
+        self.window_s = window_s
+        self.horizon_s = horizon_s
+        self._tracks: dict[str, _Track] = {}
+
+    def step(self, cell: str, session: str, trial: int, t: float, hand: Vec3, velocity: Vec3 | None) -> Prediction:
+        track = self._tracks.get(cell)
+        if track is None or track.key != (session, trial):
+            track = self._tracks[cell] = _Track((session, trial))
+        elif t <= track.t[-1]:
+            raise InputError("out_of_order", f"stamp {t} not after {track.t[-1]} in cell {cell!r}")
+        track.t.append(t)
+        track.x.append(hand)
+        track.v.append(velocity)
+        while track.t[0] < t - self.window_s:
+            track.t.popleft()
+            track.x.popleft()
+            track.v.popleft()
+        times = np.fromiter(track.t, float, len(track.t))
+        positions = np.array(track.x)
+        velocities = np.array(track.v) if all(v is not None for v in track.v) else None
+        started = time.perf_counter()
+        prediction = self.model.predict(times, positions, velocities, self.horizon_s)
+        fit_ms = (time.perf_counter() - started) * 1e3
+        return Prediction(prediction.valid, prediction.mean, prediction.variance, fit_ms, prediction.hyperparameters)

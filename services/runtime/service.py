@@ -1,0 +1,46 @@
+"""Shared adapter plumbing: per-cell publishers and the standard ``main`` of a service."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+from schemas.keys import Stream
+from services.runtime.node import Node, Publisher
+from services.runtime.settings import ServiceSettings, parse_settings
+
+S = TypeVar("S", bound=ServiceSettings)
+
+
+class CellPublishers:
+    """One publisher per cell for a stream, declared on first use (for wildcard services)."""
+
+    def __init__(self, node: Node, stream: Stream) -> None:
+        self._node = node
+        self._stream = stream
+        self._by_cell: dict[str, Publisher[Any]] = {}
+        self._seq: dict[str, int] = {}
+
+    def next_seq(self, cell: str) -> int:
+        seq = self._seq.get(cell, 0)
+        self._seq[cell] = seq + 1
+        return seq
+
+    def __getitem__(self, cell: str) -> Publisher[Any]:
+        pub = self._by_cell.get(cell)
+        if pub is None:
+            pub = self._by_cell[cell] = self._node.publisher(self._stream, cell)
+        return pub
+
+
+def serve(
+    service: str,
+    settings_cls: type[S],
+    build: Callable[[Node, S], Callable[[], None] | None],
+    argv: Sequence[str] | None,
+) -> None:
+    """Parse settings, open the node, let ``build`` wire it, then dispatch until stopped."""
+    settings = parse_settings(settings_cls, argv)
+    with Node(service, settings) as node:
+        on_idle = build(node, settings)
+        node.run(on_idle)

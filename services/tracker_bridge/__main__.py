@@ -1,0 +1,147 @@
+"""Tracker bridge service: the pipeline's clock (``hapticflow serve tracker_bridge``).
+
+Replays recorded sessions at real time, at N× speed, or as fast as the executor acknowledges
+(``acked``: frame k+1 leaves once the robot state for frame k is back), once or in a loop.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+
+from schemas import keys
+from schemas.messages import RobotState, TrackerFrame
+from services.runtime import Node, Received
+from services.runtime.service import serve
+from services.runtime.settings import ServiceSettings, settings_config
+from services.tracker_bridge.core import Pacer, Replay
+from services.tracker_bridge.sessions import bundled_sessions, load_session
+
+DOWNSTREAM = ("predictor", "selector", "executor", "recorder")
+
+
+class BridgeSettings(ServiceSettings):
+    model_config = settings_config("tracker_bridge")
+    sessions: list[Path] = Field(default_factory=list, description="Session files (default: all bundled).")
+    pacing: Literal["realtime", "speedup", "acked"] = "realtime"
+    speed: float = Field(default=1.0, gt=0, description="Replay speed factor for 'speedup'.")
+    loop: bool = False
+    inflight: int = Field(default=1, ge=1, description="Frames ahead of the last acknowledged one ('acked').")
+    ack_timeout_s: float = Field(default=2.0, gt=0)
+    wait_for: list[str] = Field(default_factory=lambda: list(DOWNSTREAM),
+                                description="Services whose liveliness tokens must be up before replay.")
+    wait_timeout_s: float = Field(default=60.0, gt=0)
+    exit_when_done: bool = True
+
+
+class Bridge:
+    def __init__(self, node: Node, settings: BridgeSettings) -> None:
+        self.node, self.settings = node, settings
+        paths = settings.sessions or bundled_sessions()
+        if not paths:
+            raise FileNotFoundError("no sessions given and none bundled under sessions/")
+        self.sessions = [load_session(p) for p in paths]
+        self.replay = Replay(node.cell)
+        self.frames = node.publisher(keys.TRACKER_FRAME)
+        self.trials = node.publisher(keys.TRACKER_TRIAL)
+        self.acked = -1
+        self.ack_timeouts = 0
+        self.published = 0
+        self.loops = 0
+        self.alive: set[str] = set()
+        self.started_wall: float | None = None
+        node.subscribe(keys.EXECUTOR_STATE, self._on_state)
+        node.subscribe_liveliness(f"{keys.ROOT}/{node.cell}/alive/*", self._on_liveliness)
+        node.status_extra = self._extra
+
+    def _extra(self) -> dict[str, float | int | str]:
+        elapsed = time.time() - self.started_wall if self.started_wall else 0.0
+        return {"frames_published": self.published, "loops": self.loops, "ack_timeouts": self.ack_timeouts,
+                "frames_per_s": round(self.published / elapsed, 1) if elapsed > 0 else 0.0}
+
+    def _on_state(self, state: RobotState, _received: Received) -> None:
+        self.acked = max(self.acked, state.frame_seq)
+
+    def _on_liveliness(self, key: str, alive: bool) -> None:
+        service = key.rsplit("/", 1)[-1]
+        (self.alive.add if alive else self.alive.discard)(service)
+
+    def _wait(self, condition: Callable[[], bool], timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if self.node.stop_event.is_set() or time.monotonic() > deadline:
+                return condition()
+            self.node.poll(0.002)
+        return True
+
+    def wait_for_pipeline(self) -> None:
+        wanted = set(self.settings.wait_for)
+        if not self._wait(lambda: wanted <= self.alive, self.settings.wait_timeout_s):
+            self.node.log.warning("starting without %s (not alive after %.0f s)", sorted(wanted - self.alive),
+                                  self.settings.wait_timeout_s)
+        else:
+            self.node.log.info("pipeline alive: %s", sorted(self.alive))
+
+    def run(self) -> None:
+        s, log = self.settings, self.node.log
+        pacer = Pacer(speed=s.speed if s.pacing == "speedup" else 1.0)
+        self.wait_for_pipeline()
+        self.started_wall = time.time()
+        while not self.node.stop_event.is_set():
+            for session in self.sessions:
+                for out in self.replay.run(session.events):
+                    if self.node.stop_event.is_set():
+                        return
+                    if s.pacing != "acked":
+                        due = pacer.due_wall(out.due_stamp, time.time())
+                        while (remaining := due - time.time()) > 0 and not self.node.stop_event.is_set():
+                            self.node.poll(min(remaining, 0.01))
+                    publisher = self.frames if isinstance(out.message, TrackerFrame) else self.trials
+                    if out.payload is not None:
+                        publisher.put_raw(out.payload)
+                    else:
+                        publisher.put(out.message)
+                    if isinstance(out.message, TrackerFrame):
+                        self.published += 1
+                        if s.pacing == "acked":
+                            self._await_ack(out.message.seq - s.inflight + 1)
+                    else:
+                        self.node.poll(0)
+                log.info("session %s replayed (%d frames so far)", session.path.name, self.published)
+            self.loops += 1
+            if not s.loop:
+                break
+        if s.pacing == "acked":
+            self._await_ack(self.replay.frame_seq - 1)
+        elapsed = time.time() - self.started_wall
+        log.info("done: %d frames in %.2f s (%.0f frames/s), %d ack timeouts", self.published, elapsed,
+                 self.published / elapsed if elapsed else 0.0, self.ack_timeouts)
+
+    def _await_ack(self, frame_seq: int) -> None:
+        if frame_seq < 0:
+            return
+        if not self._wait(lambda: self.acked >= frame_seq, self.settings.ack_timeout_s):
+            self.ack_timeouts += 1
+            self.node.log.warning("no robot state for frame %d within %.1f s", frame_seq,
+                                  self.settings.ack_timeout_s)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    def build(node: Node, settings: BridgeSettings) -> Callable[[], None] | None:
+        bridge = Bridge(node, settings)
+        node.install_signal_handlers()
+        bridge.run()
+        if settings.exit_when_done:
+            node.stop_event.set()
+        return None
+
+    serve("tracker_bridge", BridgeSettings, build, argv)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

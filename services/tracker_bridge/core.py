@@ -1,0 +1,142 @@
+"""Tracker bridge core: samples and trials in, numbered frames and pacing out. No Zenoh, no bytes.
+
+A recorded session is a sequence of ``SessionEvent``s (trial start, frame, trial end). The
+``Replay`` renumbers them for the cell being served (``seq`` strictly increasing across loops,
+``stamp`` shifted so session time never runs backwards) and says when each is due.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+from schemas.messages import Quat, TrackerFrame, TrialInfo, Vec3
+
+Pacing = Literal["realtime", "speedup", "acked"]
+LOOP_GAP_S = 1.0  # session time between the end of one replayed session and the next
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One tracker reading in plain values (what a live source yields)."""
+
+    t: float
+    hand: Vec3
+    hand_velocity: Vec3 | None = None
+    head_position: Vec3 | None = None
+    head_orientation: Quat | None = None
+    gaze_direction: Vec3 | None = None
+
+
+class LiveSource(Protocol):
+    """What a real tracker implements (OpenVR poller, a Unity UDP publisher, ...).
+
+    ``samples`` blocks until the next reading and yields it with ``t`` in seconds on a monotonic
+    clock of the source; the bridge publishes each as a frame as soon as it arrives. ``trials``
+    are optional: a source that knows the task announces them with ``trial_starts``.
+    """
+
+    session_id: str
+
+    def samples(self) -> Iterator[Sample]: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class SessionEvent:
+    """A recorded session item: a ``TrialInfo`` or a ``TrackerFrame`` with its stored bytes."""
+
+    message: TrackerFrame | TrialInfo
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """One message to publish; ``payload`` is set when the stored bytes can go out unchanged."""
+
+    message: TrackerFrame | TrialInfo
+    payload: bytes | None
+    due_stamp: float
+
+
+class Replay:
+    """Renumbers recorded sessions for one cell, loop after loop."""
+
+    def __init__(self, cell: str) -> None:
+        self.cell = cell
+        self.frame_seq = 0
+        self.trial_seq = 0
+        self.stamp_offset = 0.0
+        self.last_stamp: float | None = None
+        self.frames_in_trial = 0
+
+    def run(self, events: Sequence[SessionEvent]) -> Iterator[Outgoing]:
+        """Outgoing messages of one pass over ``events`` (call again to loop)."""
+        if not events:
+            return
+        first_stamp = min(e.message.stamp for e in events)
+        if self.last_stamp is not None:
+            self.stamp_offset = self.last_stamp + LOOP_GAP_S - first_stamp
+        last_frame_stamp = first_stamp + self.stamp_offset
+        for event in events:
+            msg = event.message
+            stamp = msg.stamp + self.stamp_offset
+            if isinstance(msg, TrackerFrame):
+                update = {"cell": self.cell, "seq": self.frame_seq, "frame_seq": self.frame_seq, "stamp": stamp}
+                self.frame_seq += 1
+                self.frames_in_trial += 1
+                self.last_stamp = last_frame_stamp = stamp
+            else:
+                if msg.phase == "start":
+                    self.frames_in_trial = 0
+                    frame_seq = self.frame_seq
+                else:
+                    frame_seq = max(self.frame_seq - 1, 0)
+                    stamp = last_frame_stamp
+                update = {
+                    "cell": self.cell,
+                    "seq": self.trial_seq,
+                    "frame_seq": frame_seq,
+                    "stamp": stamp,
+                    "frames": self.frames_in_trial if msg.phase == "end" else 0,
+                }
+                self.trial_seq += 1
+            changed = {k: v for k, v in update.items() if getattr(msg, k) != v}
+            if changed:
+                yield Outgoing(msg.model_copy(update=changed), None, stamp)
+            else:
+                yield Outgoing(msg, event.payload, stamp)
+
+
+def frame_from_sample(
+    sample: Sample, *, cell: str, seq: int, session: str, trial: int, stamp: float | None = None
+) -> TrackerFrame:
+    return TrackerFrame(
+        cell=cell,
+        seq=seq,
+        frame_seq=seq,
+        stamp=sample.t if stamp is None else stamp,
+        session=session,
+        trial=trial,
+        hand=sample.hand,
+        hand_velocity=sample.hand_velocity,
+        head_position=sample.head_position,
+        head_orientation=sample.head_orientation,
+        gaze_direction=sample.gaze_direction,
+    )
+
+
+@dataclass
+class Pacer:
+    """When a frame with session time ``stamp`` is due on the wall clock, for realtime/speedup."""
+
+    speed: float = 1.0
+    _origin_stamp: float | None = None
+    _origin_wall: float = 0.0
+
+    def due_wall(self, stamp: float, now_wall: float) -> float:
+        if self._origin_stamp is None or stamp < self._origin_stamp:
+            self._origin_stamp, self._origin_wall = stamp, now_wall
+        return self._origin_wall + (stamp - self._origin_stamp) / self.speed

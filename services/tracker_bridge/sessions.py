@@ -1,0 +1,113 @@
+"""Recorded sessions on disk: MCAP files with ``tracker/frame`` and ``tracker/trial`` channels.
+
+A session holds one or more trials; each trial is announced by a ``TrialInfo`` start, followed by
+its frames, and closed by a ``TrialInfo`` end that counts them. The bytes stored are exactly what
+the bridge publishes on the first replay into the same cell, so a recording of a replay can be
+compared with its session byte for byte.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from schemas import keys
+from schemas.codec import DecodeError, decode, encode
+from schemas.keys import parse_key
+from schemas.messages import TrackerFrame, TrialInfo
+from services.runtime.recording import McapRecording, read_messages, read_metadata
+from services.tracker_bridge.core import Sample, SessionEvent, frame_from_sample
+
+SESSIONS_DIR = Path(__file__).resolve().parents[2] / "sessions"
+FRAME_PERIOD_S = 1.0 / 34.0
+
+
+@dataclass
+class TrialRecord:
+    samples: list[Sample]
+    from_point: int | None = None
+    to_point: int | None = None
+    participant: str | None = None
+    source: str | None = None
+
+
+@dataclass
+class SessionFile:
+    path: Path
+    events: list[SessionEvent]
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def frames(self) -> list[TrackerFrame]:
+        return [e.message for e in self.events if isinstance(e.message, TrackerFrame)]
+
+    @property
+    def trials(self) -> list[TrialInfo]:
+        return [e.message for e in self.events if isinstance(e.message, TrialInfo) and e.message.phase == "start"]
+
+
+def write_session(
+    path: Path | str,
+    session_id: str,
+    trials: Sequence[TrialRecord],
+    *,
+    cell: str = keys.DEFAULT_CELL,
+    metadata: dict[str, str] | None = None,
+) -> Path:
+    """Write trials back to back (session time continuous) as one MCAP session."""
+    path = Path(path)
+    rec = McapRecording(path)
+    frame_key, trial_key = keys.TRACKER_FRAME.key(cell), keys.TRACKER_TRIAL.key(cell)
+    seq, trial_seq, clock = 0, 0, 0.0
+    for index, trial in enumerate(trials):
+        if not trial.samples:
+            raise ValueError(f"trial {index} of {session_id} has no samples")
+        t0 = trial.samples[0].t
+        start_stamp = clock
+        info = dict(
+            cell=cell, session=session_id, trial=index, from_point=trial.from_point,
+            to_point=trial.to_point, participant=trial.participant, source=trial.source,
+        )
+        start = TrialInfo(seq=trial_seq, stamp=start_stamp, frame_seq=seq, phase="start", **info)
+        rec.write(trial_key, encode(start), _ns(start_stamp))
+        trial_seq += 1
+        stamp = start_stamp
+        for sample in trial.samples:
+            stamp = start_stamp + (sample.t - t0)
+            frame = frame_from_sample(sample, cell=cell, seq=seq, session=session_id, trial=index, stamp=stamp)
+            rec.write(frame_key, encode(frame), _ns(stamp))
+            seq += 1
+        end = TrialInfo(seq=trial_seq, stamp=stamp, frame_seq=seq - 1, phase="end",
+                        frames=len(trial.samples), **info)
+        rec.write(trial_key, encode(end), _ns(stamp))
+        trial_seq += 1
+        clock = stamp + FRAME_PERIOD_S
+    rec.add_metadata("session", {"id": session_id, "cell": cell, **(metadata or {})})
+    rec.close()
+    return path
+
+
+def _ns(stamp: float) -> int:
+    return round(stamp * 1e9)
+
+
+def load_session(path: Path | str) -> SessionFile:
+    """Decode and validate every message of a session file (a bad one names its position)."""
+    events: list[SessionEvent] = []
+    for index, msg in enumerate(read_messages(path)):
+        parsed = parse_key(msg.topic)
+        if parsed.suffix not in (keys.TRACKER_FRAME.suffix, keys.TRACKER_TRIAL.suffix):
+            continue
+        model = keys.TRACKER_FRAME.model if parsed.suffix == keys.TRACKER_FRAME.suffix else keys.TRACKER_TRIAL.model
+        try:
+            message = decode(msg.payload, model)
+        except DecodeError as err:
+            raise ValueError(f"{path}: message {index} on {msg.topic}: {err}") from None
+        assert isinstance(message, TrackerFrame | TrialInfo)
+        events.append(SessionEvent(message, msg.payload))
+    return SessionFile(Path(path), events, read_metadata(path))
+
+
+def bundled_sessions(pattern: str = "**/*.mcap") -> list[Path]:
+    return sorted(SESSIONS_DIR.glob(pattern))
