@@ -118,7 +118,8 @@ class PredictorCore:
         track.t.append(t)
         track.x.append(hand)
         track.v.append(velocity)
-        while track.t[0] < t - self.window_s:
+        # The window is (t - w, t]: at 34 Hz, w = 2.0 s holds the paper's 68 frames.
+        while track.t[0] <= t - self.window_s + 1e-9:
             track.t.popleft()
             track.x.popleft()
             track.v.popleft()

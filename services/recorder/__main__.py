@@ -18,12 +18,15 @@ from pydantic import Field
 
 from schemas import keys
 from schemas.codec import DecodeError
-from schemas.messages import Message, RobotState, TrialInfo, TrialSummary
+from schemas.messages import Message, TrialInfo, TrialSummary
 from services.recorder.core import RecorderCore, TrialBook
 from services.runtime import Node, Received
 from services.runtime.recording import McapRecording
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
+
+
+PER_FRAME = tuple(s.suffix for s in (keys.PREDICTOR_HAND, keys.SELECTOR_TARGET, keys.EXECUTOR_STATE))
 
 
 class RecorderSettings(ServiceSettings):
@@ -37,7 +40,7 @@ class RecorderSettings(ServiceSettings):
 
 def trial_line(summary: TrialSummary) -> str:
     s = summary.streams
-    counts = " ".join(f"{k.split('/')[0][:4]}={v.messages}" for k, v in s.items() if k != "tracker/trial")
+    counts = " ".join(f"{k.split('/')[1]}={v.messages}" for k, v in s.items() if k != "tracker/trial")
     gaps = sum(v.seq_gaps for v in s.values())
     rejected = sum(summary.rejected.values())
     route = f"{summary.from_point}->{summary.to_point}" if summary.from_point is not None else "?"
@@ -52,7 +55,6 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     node.log.info("recording to %s", path)
     core = RecorderCore()
     summaries = CellPublishers(node, keys.RECORDER_TRIAL)
-    last_state: dict[str, int] = {}
     last_flush = [time.monotonic()]
     node.status_extra = lambda: {"recording": str(path), "messages_written": recording.messages}
 
@@ -64,8 +66,6 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
             core.on_trial(message, received.recv_wall)
         elif suffix != keys.RECORDER_TRIAL.suffix:
             core.on_message(message.cell, suffix, message.seq, message.frame_seq)
-        if isinstance(message, RobotState):
-            last_state[message.cell] = message.frame_seq
 
     def on_reject(key: str, err: DecodeError) -> None:
         core.on_rejected(keys.parse_key(key).cell, err.reason)
@@ -82,7 +82,7 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     def on_idle() -> None:
         now = time.time()
         for cell in list(core.closing):
-            for book in core.due(cell, last_state.get(cell), now, settings.trial_grace_s):
+            for book in core.due(cell, now, settings.trial_grace_s, PER_FRAME):
                 publish(book)
         if time.monotonic() - last_flush[0] >= settings.flush_s:
             recording.flush()

@@ -1,7 +1,9 @@
 """Recorder core: per cell, what arrived during each trial (counts, seq gaps, rejections).
 
 Plain values in (cell, stream suffix, seq, frame_seq), a summary out when a trial ends.
-Messages are attributed to the trial whose frames they descend from (by ``frame_seq``).
+Messages are attributed to the trial whose frames they descend from (by ``frame_seq``). A
+closed trial is summarised once every per-frame stream has answered its last frame (or after a
+grace period, so a dead stage cannot hold summaries back).
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ class RecorderCore:
     def __init__(self) -> None:
         self.open: dict[str, TrialBook] = {}
         self.closing: dict[str, list[TrialBook]] = {}
-        self._last_seq: dict[tuple[str, str], int] = {}
+        self.answered: dict[str, dict[str, int]] = {}  # cell -> stream -> highest frame_seq seen
 
     def on_trial(self, info: TrialInfo, wall: float) -> None:
         if info.phase == "start":
@@ -65,6 +67,8 @@ class RecorderCore:
         self.closing.setdefault(info.cell, []).append(book)
 
     def on_message(self, cell: str, suffix: str, seq: int, frame_seq: int) -> None:
+        seen = self.answered.setdefault(cell, {})
+        seen[suffix] = max(frame_seq, seen.get(suffix, frame_seq))
         for book in [self.open.get(cell), *self.closing.get(cell, [])]:
             if book is not None and book.covers(frame_seq):
                 book.streams.setdefault(suffix, _StreamBook()).add(seq)
@@ -75,12 +79,14 @@ class RecorderCore:
         if book is not None:
             book.rejected[reason] += 1
 
-    def due(self, cell: str, last_state_frame_seq: int | None, now_wall: float, grace_s: float) -> list[TrialBook]:
-        """Closed trials whose last frame the executor has answered, or whose grace has run out."""
+    def due(self, cell: str, now_wall: float, grace_s: float, per_frame: tuple[str, ...]) -> list[TrialBook]:
+        """Closed trials whose last frame every stream in ``per_frame`` has answered, or past grace."""
         ready, waiting = [], []
+        seen = self.answered.get(cell, {})
         for book in self.closing.get(cell, []):
             assert book.end is not None and book.end_wall is not None
-            answered = last_state_frame_seq is not None and last_state_frame_seq >= book.end.frame_seq
+            last = book.end.frame_seq
+            answered = all(seen.get(s, -1) >= last for s in per_frame)
             (ready if answered or now_wall - book.end_wall > grace_s else waiting).append(book)
         self.closing[cell] = waiting
         return ready

@@ -104,7 +104,9 @@ class Node:
         self._declared: list[Any] = []
         self.log.info("settings %s", settings.model_dump_json())
         self.session = open_session(settings.zenoh, settings.connect)
-        status_cell = self.cell if self.cell != "*" else "all"
+        # A wildcard service (cell "*") declares its token and queryables on hri/*/..., which
+        # intersects every cell's key, so it answers for each cell it serves.
+        status_cell = self.cell
         self._declared.append(
             self.session.declare_queryable(keys.config_key(status_cell, service), self._reply_config)
         )
