@@ -31,6 +31,7 @@ class ServiceSettings(BaseSettings):
         cli_kebab_case=True,
         cli_implicit_flags=True,
         cli_avoid_json=True,
+        env_prefix="HAPTICFLOW_",
         env_nested_delimiter="__",
         validate_default=True,
     )

@@ -1,0 +1,140 @@
+"""The runtime over real Zenoh sessions on loopback (a router on a free port, unique cells)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import msgpack
+import pytest
+import zenoh
+
+from schemas import keys
+from schemas.codec import decode, encode
+from schemas.messages import ServiceConfig, ServiceStatus, TrackerFrame
+from services.runtime import Node, Received, ServiceSettings, open_session
+from tests.conftest import unique_cell, wait_until
+
+pytestmark = pytest.mark.zenoh
+
+
+@pytest.fixture
+def router(endpoint: str) -> Iterator[str]:
+    session = open_session("router", listen=[endpoint])
+    yield endpoint
+    session.close()
+
+
+@pytest.fixture
+def cell() -> str:
+    return unique_cell()
+
+
+def node(service: str, cell: str, endpoint: str) -> Node:
+    return Node(service, ServiceSettings(cell=cell, connect=[endpoint]))
+
+
+def frame(cell: str, seq: int, **changes: object) -> TrackerFrame:
+    base = TrackerFrame(cell=cell, seq=seq, frame_seq=seq, stamp=seq / 34, session="s", trial=0, hand=(0.1, 0.2, 0.3))
+    return base.model_copy(update=changes)
+
+
+class Inbox:
+    def __init__(self, n: Node) -> None:
+        self.node = n
+        self.items: list[tuple[TrackerFrame, Received]] = []
+        n.subscribe(keys.TRACKER_FRAME, lambda m, r: self.items.append((m, r)))
+
+    def wait(self, count: int, what: str = "messages") -> None:
+        wait_until(lambda: (self.node.poll(0.01), len(self.items) >= count)[1], 10, what)
+
+    def wait_rejected(self, reason: str, count: int = 1) -> None:
+        wait_until(lambda: (self.node.poll(0.01), self.node.rejected[reason] >= count)[1], 10, f"{reason} rejection")
+
+
+def test_two_sessions_exchange_typed_messages(router: str, cell: str) -> None:
+    with node("pub", cell, router) as a, node("sub", cell, router) as b:
+        inbox = Inbox(b)
+        pub = a.publisher(keys.TRACKER_FRAME)
+        wait_until(lambda: pub._pub.matching_status.matching, 5, "a matching subscriber")
+        sent = [frame(cell, k) for k in range(5)]
+        for f in sent:
+            pub.put(f)
+        inbox.wait(5)
+        assert [m for m, _ in inbox.items] == sent
+        received = inbox.items[0][1]
+        assert received.key == f"hri/{cell}/tracker/frame" and received.payload == encode(sent[0])
+        assert received.pub_wall is not None and received.recv_wall >= received.pub_wall - 0.01
+        assert a.messages_out["tracker/frame"] == 5 and b.messages_in["tracker/frame"] == 5
+
+
+def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -> None:
+    with node("sub", cell, router) as b, open_session("client", [router]) as raw:
+        inbox = Inbox(b)
+        key = keys.TRACKER_FRAME.key(cell)
+        wait_until(lambda: raw.declare_publisher(key).matching_status.matching, 5, "subscriber")
+        good = frame(cell, 5).model_dump()
+        nan = {**good, "hand": [math.nan, 0.0, 0.0]}
+        raw.put(key, b"garbage")
+        inbox.wait_rejected("undecodable")
+        raw.put(key, msgpack.packb([1, 2]))
+        inbox.wait_rejected("not_a_map")
+        raw.put(key, msgpack.packb(nan))
+        inbox.wait_rejected("non_finite")
+        raw.put(key, msgpack.packb({**good, "hand": "here"}))
+        inbox.wait_rejected("schema")
+        raw.put(key, encode(frame("othercell", 5)))
+        inbox.wait_rejected("wrong_cell")
+        raw.put(key, encode(frame(cell, 5)))
+        inbox.wait(1)
+        raw.put(key, encode(frame(cell, 5)))
+        inbox.wait_rejected("duplicate_seq")
+        raw.put(key, encode(frame(cell, 3)))
+        inbox.wait_rejected("out_of_order")
+        raw.put(key, encode(frame(cell, 6)))
+        inbox.wait(2, "the stream to go on after bad input")
+        status = b.status()
+        assert status.rejected == {r: 1 for r in ("undecodable", "not_a_map", "non_finite", "schema", "wrong_cell",
+                                                  "duplicate_seq", "out_of_order")}
+        assert status.rejected_by_key[key]["undecodable"] == 1
+        assert status.last_rejection is not None and "seq 3 after 5" in status.last_rejection
+
+
+def test_status_config_and_liveliness_are_served(router: str, cell: str) -> None:
+    with open_session("client", [router]) as observer:
+        alive: list[str] = []
+        observer.liveliness().declare_subscriber(
+            f"hri/{cell}/alive/*", lambda s: alive.append(f"{'PUT' if s.kind == zenoh.SampleKind.PUT else 'DELETE'} {s.key_expr}"), history=True)
+        with node("predictor", cell, router):
+            wait_until(lambda: alive == [f"PUT hri/{cell}/alive/predictor"], 5, "liveliness token")
+            [reply] = list(observer.get(keys.status_key(cell, "predictor"), timeout=5))
+            status = decode(reply.ok.payload.to_bytes(), ServiceStatus)
+            assert status.service == "predictor" and status.cell == cell and status.uptime_s >= 0
+            assert str(reply.ok.encoding) == "application/msgpack;ServiceStatus/1"
+            [reply] = list(observer.get(keys.config_key(cell, "predictor"), timeout=5))
+            config = decode(reply.ok.payload.to_bytes(), ServiceConfig)
+            assert config.settings["cell"] == cell and config.settings["connect"] == [router]
+        wait_until(lambda: alive[-1:] == [f"DELETE hri/{cell}/alive/predictor"], 5, "the token to go on close")
+
+
+def test_a_wildcard_service_answers_for_every_cell(router: str) -> None:
+    with node("recorder", "*", router) as n, open_session("client", [router]) as observer:
+        replies = list(observer.get(keys.status_key("anycell", "recorder"), timeout=5))
+        assert len(replies) == 1 and replies[0].ok is not None
+        assert n.cell == "*"
+
+
+def test_unknown_profile_is_named() -> None:
+    with pytest.raises(FileNotFoundError, match="no Zenoh profile 'nosuch'"):
+        open_session("nosuch")
+
+
+def test_encoding_is_attached_to_published_samples(router: str, cell: str) -> None:
+    with node("pub", cell, router) as a, open_session("client", [router]) as observer:
+        got: list[zenoh.Sample] = []
+        observer.declare_subscriber(keys.TRACKER_FRAME.key(cell), got.append)
+        pub = a.publisher(keys.TRACKER_FRAME)
+        wait_until(lambda: pub._pub.matching_status.matching, 5, "subscriber")
+        pub.put(frame(cell, 0))
+        wait_until(lambda: len(got) == 1, 5, "sample")
+        assert str(got[0].encoding) == "application/msgpack;TrackerFrame/1"
