@@ -99,10 +99,9 @@ def decode(payload: bytes, model: type[M]) -> M:
     except ValidationError as exc:
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "<root>"
-        raise DecodeError(
-            "schema",
-            f"{model.__name__}.{where}: {first['msg']} (got {first.get('input')!r}; {exc.error_count()} error(s))",
-        ) from None
+        got = repr(first.get("input"))[:80]
+        detail = f"{model.__name__}.{where}: {first['msg']} (got {got}; {exc.error_count()} error(s))"
+        raise DecodeError("schema", detail) from None
 
 
 def encode_attachment(pub_wall: float) -> bytes:

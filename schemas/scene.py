@@ -74,7 +74,9 @@ class Scene(_Strict):
             if p.kind == "safe":
                 d = self.partition.signed_distance(p.position)
                 if abs(d) > self.safe_plane_tolerance_m:
-                    raise ValueError(f"safe point {p.id} at {p.position} is {d:+.3f} m off the partition plane")
+                    raise ValueError(
+                        f"safe point {p.id} at {p.position} is {d:+.3f} m off the partition plane"
+                    )
             else:
                 gap = math.dist(p.position, self.human.centre) - self.human.radius
                 if gap <= 0:

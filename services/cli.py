@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import importlib
 import json
-import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-app = typer.Typer(help="hapticflow: encountered-type haptics pipeline over Zenoh.", no_args_is_help=True,
-                  add_completion=False,
-                  pretty_exceptions_enable=False)
+app = typer.Typer(
+    help="hapticflow: encountered-type haptics pipeline over Zenoh.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
 schemas_app = typer.Typer(help="Message schemas.", no_args_is_help=True)
 sessions_app = typer.Typer(help="Recorded sessions: generate, import, inspect.", no_args_is_help=True)
 app.add_typer(schemas_app, name="schemas")
@@ -21,9 +23,12 @@ app.add_typer(sessions_app, name="sessions")
 SERVICES = ("router", "tracker_bridge", "predictor", "selector", "executor", "recorder")
 
 
-@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
-                               "help_option_names": []})
-def serve(ctx: typer.Context, service: Annotated[str, typer.Argument(help=f"One of {', '.join(SERVICES)}.")]) -> None:
+@app.command(
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": True, "help_option_names": []}
+)
+def serve(
+    ctx: typer.Context, service: Annotated[str, typer.Argument(help=f"One of {', '.join(SERVICES)}.")]
+) -> None:
     """Run one service; the remaining flags go to its settings (try `serve predictor --help`)."""
     if service not in SERVICES:
         raise typer.BadParameter(f"unknown service {service!r}; known: {', '.join(SERVICES)}")
@@ -66,7 +71,9 @@ def sessions_import(
 def sessions_check_reach(
     path: Path,
     fmt: Annotated[str, typer.Option("--format", help="kinesis or assembly.")] = "kinesis",
-    rate: Annotated[float | None, typer.Option(help="Sampling rate, Hz, where the file has no time base.")] = None,
+    rate: Annotated[
+        float | None, typer.Option(help="Sampling rate, Hz, where the file has no time base.")
+    ] = None,
     limit: Annotated[int | None, typer.Option(help="Show at most this many problems.")] = None,
 ) -> None:
     """Read a real reach recording and print what was wrong with it, row by row."""
@@ -127,7 +134,7 @@ def status(
         for reply in replies:
             if reply.ok is not None:
                 typer.echo(json.dumps(decode_to_dict(str(reply.ok.key_expr), reply.ok.payload.to_bytes())))
-            else:
+            elif reply.err is not None:
                 typer.echo(f"error reply: {reply.err.payload.to_bytes()!r}", err=True)
 
 
@@ -136,4 +143,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -51,9 +51,14 @@ class Processes:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def start(self, name: str, service: str, *args: str) -> subprocess.Popen[bytes]:
-        log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
-        proc = subprocess.Popen([*HAPTICFLOW, "serve", service, *args], stdout=log, stderr=subprocess.STDOUT,
-                                cwd=REPO, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        log = open(self.log_dir / f"{name}.log", "wb")
+        proc = subprocess.Popen(
+            [*HAPTICFLOW, "serve", service, *args],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            cwd=REPO,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
         self.procs[name] = proc
         return proc
 

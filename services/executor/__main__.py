@@ -37,7 +37,9 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
     def on_target(target: TargetDecision, received: Received) -> None:
         robot = robots.get(target.cell)
         if robot is None:
-            robot = robots[target.cell] = KinematicExecutor(scene, settings.speed_m_s, settings.stale_timeout_s)
+            robot = robots[target.cell] = KinematicExecutor(
+                scene, settings.speed_m_s, settings.stale_timeout_s
+            )
         try:
             snap = robot.step(target.stamp, target.point)
         except ValueError as err:
@@ -45,13 +47,28 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
             return
         for event in snap.events:
             header = lineage(target, received, events.next_seq(target.cell))
-            events[target.cell].put(ExecutorEvent(**header, event=event.kind, point_from=event.point_from,
-                                                  point_to=event.point_to, detail=event.detail))
+            events[target.cell].put(
+                ExecutorEvent(
+                    **header,
+                    event=event.kind,
+                    point_from=event.point_from,
+                    point_to=event.point_to,
+                    detail=event.detail,
+                )
+            )
         header = lineage(target, received, states.next_seq(target.cell))
         states[target.cell].put(
-            RobotState(**header, executor=robot.name, tcp_position=snap.prop, prop_position=snap.prop,
-                       segment_from=snap.segment_from, segment_to=snap.segment_to, target=snap.target,
-                       moving=snap.moving, human_distance_m=snap.human_distance_m)
+            RobotState(
+                **header,
+                executor=robot.name,
+                tcp_position=snap.prop,
+                prop_position=snap.prop,
+                segment_from=snap.segment_from,
+                segment_to=snap.segment_to,
+                target=snap.target,
+                moving=snap.moving,
+                human_distance_m=snap.human_distance_m,
+            )
         )
 
     node.subscribe(keys.SELECTOR_TARGET, on_target)

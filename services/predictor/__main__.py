@@ -33,15 +33,23 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
         try:
-            p = core.step(frame.cell, frame.session, frame.trial, frame.stamp, frame.hand, frame.hand_velocity)
+            p = core.step(
+                frame.cell, frame.session, frame.trial, frame.stamp, frame.hand, frame.hand_velocity
+            )
         except InputError as err:
             node.reject(received.key, DecodeError("out_of_order", str(err)))
             return
         header = lineage(frame, received, out.next_seq(frame.cell))
         out[frame.cell].put(
             HandPrediction(
-                **header, model=core.model.name, valid=p.valid, mean=p.mean, variance=p.variance,
-                window_s=settings.window_s, horizon_s=horizon_s, fit_ms=p.fit_ms,
+                **header,
+                model=core.model.name,
+                valid=p.valid,
+                mean=p.mean,
+                variance=p.variance,
+                window_s=settings.window_s,
+                horizon_s=horizon_s,
+                fit_ms=p.fit_ms,
                 hyperparameters=p.hyperparameters,
             )
         )

@@ -67,7 +67,7 @@ class ConstantVelocityModel:
     def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
         if len(t) < 2:
             return Prediction(False, _vec(x[-1]), (0.0, 0.0, 0.0), 0.0)
-        tt, xx = t[-self.samples:], x[-self.samples:]
+        tt, xx = t[-self.samples :], x[-self.samples :]
         dt = tt - tt[-1]
         design = np.column_stack([np.ones_like(dt), dt])
         coef, *_ = np.linalg.lstsq(design, xx, rcond=None)  # rows: position at t_last, velocity
@@ -78,8 +78,13 @@ class ConstantVelocityModel:
         spread = float(((dt - dt.mean()) ** 2).sum()) or 1.0
         # variance of intercept + h·slope for an ordinary least-squares line
         var = noise * (1.0 / len(tt) + (horizon_s - dt.mean()) ** 2 / spread)
-        return Prediction(True, _vec(mean), _vec(var), 0.0, {"vx": float(coef[1, 0]), "vy": float(coef[1, 1]),
-                                                              "vz": float(coef[1, 2])})
+        return Prediction(
+            True,
+            _vec(mean),
+            _vec(var),
+            0.0,
+            {"vx": float(coef[1, 0]), "vy": float(coef[1, 1]), "vz": float(coef[1, 2])},
+        )
 
 
 def make_model(name: str, cv_samples: int = 5) -> Model:
@@ -109,7 +114,9 @@ class PredictorCore:
         self.horizon_s = horizon_s
         self._tracks: dict[str, _Track] = {}
 
-    def step(self, cell: str, session: str, trial: int, t: float, hand: Vec3, velocity: Vec3 | None) -> Prediction:
+    def step(
+        self, cell: str, session: str, trial: int, t: float, hand: Vec3, velocity: Vec3 | None
+    ) -> Prediction:
         track = self._tracks.get(cell)
         if track is None or track.key != (session, trial):
             track = self._tracks[cell] = _Track((session, trial))
@@ -129,4 +136,6 @@ class PredictorCore:
         started = time.perf_counter()
         prediction = self.model.predict(times, positions, velocities, self.horizon_s)
         fit_ms = (time.perf_counter() - started) * 1e3
-        return Prediction(prediction.valid, prediction.mean, prediction.variance, fit_ms, prediction.hyperparameters)
+        return Prediction(
+            prediction.valid, prediction.mean, prediction.variance, fit_ms, prediction.hyperparameters
+        )

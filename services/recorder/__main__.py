@@ -25,7 +25,6 @@ from services.runtime.recording import McapRecording
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
 
-
 PER_FRAME = tuple(s.suffix for s in (keys.PREDICTOR_HAND, keys.SELECTOR_TARGET, keys.EXECUTOR_STATE))
 
 
@@ -44,13 +43,18 @@ def trial_line(summary: TrialSummary) -> str:
     gaps = sum(v.seq_gaps for v in s.values())
     rejected = sum(summary.rejected.values())
     route = f"{summary.from_point}->{summary.to_point}" if summary.from_point is not None else "?"
-    return (f"[{summary.cell}] {summary.session} trial {summary.trial} {route}: {summary.frames}/"
-            f"{summary.frames_announced} frames, {counts}, seq gaps {gaps}, rejected {rejected}, "
-            f"{summary.duration_s:.1f} s")
+    return (
+        f"[{summary.cell}] {summary.session} trial {summary.trial} {route}: {summary.frames}/"
+        f"{summary.frames_announced} frames, {counts}, seq gaps {gaps}, rejected {rejected}, "
+        f"{summary.duration_s:.1f} s"
+    )
 
 
 def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
-    path = settings.out_file or settings.out_dir / f"{datetime.now(UTC):%Y%m%dT%H%M%S}-{node.cell.replace('*', 'all')}.mcap"
+    path = (
+        settings.out_file
+        or settings.out_dir / f"{datetime.now(UTC):%Y%m%dT%H%M%S}-{node.cell.replace('*', 'all')}.mcap"
+    )
     recording = McapRecording(path)
     node.log.info("recording to %s", path)
     core = RecorderCore()
@@ -59,8 +63,12 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     node.status_extra = lambda: {"recording": str(path), "messages_written": recording.messages}
 
     def on_message(message: Message, received: Received) -> None:
-        recording.write(received.key, received.payload, round(received.recv_wall * 1e9),
-                        round(received.pub_wall * 1e9) if received.pub_wall is not None else None)
+        recording.write(
+            received.key,
+            received.payload,
+            round(received.recv_wall * 1e9),
+            round(received.pub_wall * 1e9) if received.pub_wall is not None else None,
+        )
         suffix = keys.parse_key(received.key).suffix
         if isinstance(message, TrialInfo):
             core.on_trial(message, received.recv_wall)
@@ -74,8 +82,14 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
         fields = core.summary_fields(book, keys.TRACKER_FRAME.suffix)
         cell = book.start.cell
         assert book.end is not None
-        summary = TrialSummary(cell=cell, seq=summaries.next_seq(cell), stamp=book.end.stamp,
-                               frame_seq=book.end.frame_seq, recording=str(path), **fields)
+        summary = TrialSummary(
+            cell=cell,
+            seq=summaries.next_seq(cell),
+            stamp=book.end.stamp,
+            frame_seq=book.end.frame_seq,
+            recording=str(path),
+            **fields,
+        )
         summaries[cell].put(summary)
         print(trial_line(summary), flush=True)
 

@@ -31,8 +31,9 @@ class _StreamBook:
         self.messages += 1
 
     def stats(self) -> StreamStats:
-        return StreamStats(messages=self.messages, first_seq=self.first_seq, last_seq=self.last_seq,
-                           seq_gaps=self.gaps)
+        return StreamStats(
+            messages=self.messages, first_seq=self.first_seq, last_seq=self.last_seq, seq_gaps=self.gaps
+        )
 
 
 @dataclass
@@ -81,7 +82,8 @@ class RecorderCore:
 
     def due(self, cell: str, now_wall: float, grace_s: float, per_frame: tuple[str, ...]) -> list[TrialBook]:
         """Closed trials whose last frame every stream in ``per_frame`` has answered, or past grace."""
-        ready, waiting = [], []
+        ready: list[TrialBook] = []
+        waiting: list[TrialBook] = []
         seen = self.answered.get(cell, {})
         for book in self.closing.get(cell, []):
             assert book.end is not None and book.end_wall is not None

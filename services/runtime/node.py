@@ -261,9 +261,7 @@ class Node:
         )
 
     def _reply(self, query: zenoh.Query, message: BaseModel) -> None:
-        query.reply(
-            query.key_expr, encode(message), encoding=zenoh.Encoding(encoding_for(type(message)))
-        )
+        query.reply(query.key_expr, encode(message), encoding=zenoh.Encoding(encoding_for(type(message))))
 
     def _reply_status(self, query: zenoh.Query) -> None:
         self._reply(query, self.status())
@@ -285,8 +283,12 @@ class Node:
         self._at_close.append(callback)
 
     def close(self) -> None:
-        self.log.info("stopping: in %s out %s rejected %s", dict(self.messages_in),
-                      dict(self.messages_out), dict(self.rejected))
+        self.log.info(
+            "stopping: in %s out %s rejected %s",
+            dict(self.messages_in),
+            dict(self.messages_out),
+            dict(self.rejected),
+        )
         try:
             self._token.undeclare()
             for entity in self._declared:

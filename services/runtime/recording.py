@@ -39,7 +39,7 @@ class McapRecording:
     def __init__(self, path: Path | str, chunk_size: int = 256 * 1024) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._file: IO[bytes] = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="hapticflow")
         self._schemas: dict[str, int] = {}

@@ -24,9 +24,7 @@ def profile_path(profile: str | Path) -> Path:
     return candidate
 
 
-def load_config(
-    profile: str | Path, connect: Sequence[str] = (), listen: Sequence[str] = ()
-) -> zenoh.Config:
+def load_config(profile: str | Path, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Config:
     config = zenoh.Config.from_file(str(profile_path(profile)))
     if connect:
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))

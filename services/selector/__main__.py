@@ -29,12 +29,20 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
     out = CellPublishers(node, keys.SELECTOR_TARGET)
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
-        decision = decide(Inputs(hand=frame.hand, gaze_origin=frame.head_position,
-                                 gaze_direction=frame.gaze_direction), scene)
+        decision = decide(
+            Inputs(hand=frame.hand, gaze_origin=frame.head_position, gaze_direction=frame.gaze_direction),
+            scene,
+        )
         header = lineage(frame, received, out.next_seq(frame.cell))
         out[frame.cell].put(
-            TargetDecision(**header, strategy=settings.strategy, point=decision.point, kind=decision.kind,
-                           rule=decision.rule, hand_used=decision.hand_used)
+            TargetDecision(
+                **header,
+                strategy=settings.strategy,
+                point=decision.point,
+                kind=decision.kind,
+                rule=decision.rule,
+                hand_used=decision.hand_used,
+            )
         )
 
     node.subscribe(keys.TRACKER_FRAME, on_frame)

@@ -20,7 +20,7 @@ from services.runtime import Node, Received
 from services.runtime.service import serve
 from services.runtime.settings import ServiceSettings, settings_config
 from services.tracker_bridge.core import Pacer, Replay
-from services.tracker_bridge.sessions import bundled_sessions, load_session
+from services.tracker_bridge.sessions import FRAME_PERIOD_S, bundled_sessions, load_session
 
 DOWNSTREAM = ("predictor", "selector", "executor", "recorder")
 
@@ -33,8 +33,10 @@ class BridgeSettings(ServiceSettings):
     loop: bool = False
     inflight: int = Field(default=1, ge=1, description="Frames ahead of the last acknowledged one ('acked').")
     ack_timeout_s: float = Field(default=2.0, gt=0)
-    wait_for: list[str] = Field(default_factory=lambda: list(DOWNSTREAM),
-                                description="Services whose liveliness tokens must be up before replay.")
+    wait_for: list[str] = Field(
+        default_factory=lambda: list(DOWNSTREAM),
+        description="Services whose liveliness tokens must be up before replay.",
+    )
     wait_timeout_s: float = Field(default=60.0, gt=0)
     exit_when_done: bool = True
 
@@ -55,14 +57,22 @@ class Bridge:
         self.loops = 0
         self.alive: set[str] = set()
         self.started_wall: float | None = None
+        self.max_lag_s = 0.0  # how late a paced frame left after its due time, worst case
+        self.late_frames = 0  # frames that left more than one frame period late
         node.subscribe(keys.EXECUTOR_STATE, self._on_state)
         node.subscribe_liveliness(f"{keys.ROOT}/{node.cell}/alive/*", self._on_liveliness)
         node.status_extra = self._extra
 
     def _extra(self) -> dict[str, float | int | str]:
         elapsed = time.time() - self.started_wall if self.started_wall else 0.0
-        return {"frames_published": self.published, "loops": self.loops, "ack_timeouts": self.ack_timeouts,
-                "frames_per_s": round(self.published / elapsed, 1) if elapsed > 0 else 0.0}
+        return {
+            "frames_published": self.published,
+            "loops": self.loops,
+            "ack_timeouts": self.ack_timeouts,
+            "frames_per_s": round(self.published / elapsed, 1) if elapsed > 0 else 0.0,
+            "max_lag_ms": round(self.max_lag_s * 1e3, 2),
+            "late_frames": self.late_frames,
+        }
 
     def _on_state(self, state: RobotState, _received: Received) -> None:
         self.acked = max(self.acked, state.frame_seq)
@@ -82,8 +92,11 @@ class Bridge:
     def wait_for_pipeline(self) -> None:
         wanted = set(self.settings.wait_for)
         if not self._wait(lambda: wanted <= self.alive, self.settings.wait_timeout_s):
-            self.node.log.warning("starting without %s (not alive after %.0f s)", sorted(wanted - self.alive),
-                                  self.settings.wait_timeout_s)
+            self.node.log.warning(
+                "starting without %s (not alive after %.0f s)",
+                sorted(wanted - self.alive),
+                self.settings.wait_timeout_s,
+            )
         else:
             self.node.log.info("pipeline alive: %s", sorted(self.alive))
 
@@ -97,6 +110,7 @@ class Bridge:
                 for out in self.replay.run(session.events):
                     if self.node.stop_event.is_set():
                         return
+                    due = None
                     if s.pacing != "acked":
                         due = pacer.due_wall(out.due_stamp, time.time())
                         while (remaining := due - time.time()) > 0 and not self.node.stop_event.is_set():
@@ -108,6 +122,10 @@ class Bridge:
                         publisher.put(out.message)
                     if isinstance(out.message, TrackerFrame):
                         self.published += 1
+                        if due is not None:
+                            lag = time.time() - due
+                            self.max_lag_s = max(self.max_lag_s, lag)
+                            self.late_frames += lag > FRAME_PERIOD_S / pacer.speed
                         if s.pacing == "acked":
                             self._await_ack(out.message.seq - s.inflight + 1)
                     else:
@@ -119,16 +137,22 @@ class Bridge:
         if s.pacing == "acked":
             self._await_ack(self.replay.frame_seq - 1)
         elapsed = time.time() - self.started_wall
-        log.info("done: %d frames in %.2f s (%.0f frames/s), %d ack timeouts", self.published, elapsed,
-                 self.published / elapsed if elapsed else 0.0, self.ack_timeouts)
+        log.info(
+            "done: %d frames in %.2f s (%.0f frames/s), %d ack timeouts",
+            self.published,
+            elapsed,
+            self.published / elapsed if elapsed else 0.0,
+            self.ack_timeouts,
+        )
 
     def _await_ack(self, frame_seq: int) -> None:
         if frame_seq < 0:
             return
         if not self._wait(lambda: self.acked >= frame_seq, self.settings.ack_timeout_s):
             self.ack_timeouts += 1
-            self.node.log.warning("no robot state for frame %d within %.1f s", frame_seq,
-                                  self.settings.ack_timeout_s)
+            self.node.log.warning(
+                "no robot state for frame %d within %.1f s", frame_seq, self.settings.ack_timeout_s
+            )
 
 
 def main(argv: Sequence[str] | None = None) -> None:

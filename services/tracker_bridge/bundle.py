@@ -18,11 +18,26 @@ def generate_bundle(out_dir: Path = SESSIONS_DIR, seed: int | None = None) -> li
     scene = load_scene()
     written = []
     for session_id, trials in synth_sessions(scene, seed).items():
-        written.append(write_session(out_dir / "synthetic" / f"{session_id}.mcap", session_id, trials,
-                                     metadata={"generator": "services.tracker_bridge.synthetic", "seed": str(seed)}))
+        written.append(
+            write_session(
+                out_dir / "synthetic" / f"{session_id}.mcap",
+                session_id,
+                trials,
+                metadata={"generator": "services.tracker_bridge.synthetic", "seed": str(seed)},
+            )
+        )
     trials, report = real_reach_trials(scene, KINESIS_SOURCE, seed)
-    written.append(write_session(out_dir / "real" / "kinesis-cc25.mcap", "kinesis-cc25", trials,
-                                 metadata={"generator": "services.tracker_bridge.real_reach", "seed": str(seed),
-                                           "source": "sessions/sources/kinesis/rtgData.txt (MIT)"}))
+    written.append(
+        write_session(
+            out_dir / "real" / "kinesis-cc25.mcap",
+            "kinesis-cc25",
+            trials,
+            metadata={
+                "generator": "services.tracker_bridge.real_reach",
+                "seed": str(seed),
+                "source": "sessions/sources/kinesis/rtgData.txt (MIT)",
+            },
+        )
+    )
     written.append(write_report([report], out_dir / "real" / "kinesis-cc25.import-report.txt"))
     return written

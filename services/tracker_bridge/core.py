@@ -84,7 +84,12 @@ class Replay:
             msg = event.message
             stamp = msg.stamp + self.stamp_offset
             if isinstance(msg, TrackerFrame):
-                update = {"cell": self.cell, "seq": self.frame_seq, "frame_seq": self.frame_seq, "stamp": stamp}
+                update = {
+                    "cell": self.cell,
+                    "seq": self.frame_seq,
+                    "frame_seq": self.frame_seq,
+                    "stamp": stamp,
+                }
                 self.frame_seq += 1
                 self.frames_in_trial += 1
                 self.last_stamp = last_frame_stamp = stamp

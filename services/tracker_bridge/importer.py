@@ -97,7 +97,9 @@ def _number(text: str | None) -> float | None:
     return value
 
 
-def _group(row: dict[str, str], names: Sequence[str], line: int, report: ImportReport) -> tuple[float, ...] | None:
+def _group(
+    row: dict[str, str], names: Sequence[str], line: int, report: ImportReport
+) -> tuple[float, ...] | None:
     """An optional group of columns: all present and finite, else None (reported if partial/bad)."""
     if not all(n in row for n in names):
         return None
@@ -179,13 +181,21 @@ def read_tracker_csv(path: Path | str) -> tuple[list[TrialRecord], ImportReport]
                     quat = tuple(q / qn for q in quat)
             record = trials.get(trial_id)
             if record is None:
-                record = trials[trial_id] = TrialRecord([], _int(row.get("from_point")), _int(row.get("to_point")),
-                                                        source=f"CSV import of {path.name}")
+                record = trials[trial_id] = TrialRecord(
+                    [],
+                    _int(row.get("from_point")),
+                    _int(row.get("to_point")),
+                    source=f"CSV import of {path.name}",
+                )
             record.samples.append(
-                Sample(t=t, hand=(hand[0], hand[1], hand[2]),  # type: ignore[arg-type]
-                       hand_velocity=_group(row, VEL, line, report),  # type: ignore[arg-type]
-                       head_position=_group(row, HEAD, line, report),  # type: ignore[arg-type]
-                       head_orientation=quat, gaze_direction=gaze)  # type: ignore[arg-type]
+                Sample(
+                    t=t,
+                    hand=(hand[0], hand[1], hand[2]),  # type: ignore[arg-type]
+                    hand_velocity=_group(row, VEL, line, report),  # type: ignore[arg-type]
+                    head_position=_group(row, HEAD, line, report),  # type: ignore[arg-type]
+                    head_orientation=quat,  # type: ignore[arg-type]
+                    gaze_direction=gaze,  # type: ignore[arg-type]
+                )
             )
             report.accepted += 1
     report.check_accounting()
@@ -272,8 +282,13 @@ def read_kinesis(path: Path | str, rate_hz: float | None = None) -> tuple[list[R
         seen_before = last_frame_seen.get(trial)
         last_frame_seen[trial] = max(frame, seen_before or frame)
         if seen_before is not None and frame - seen_before > 1:
-            report.add(line, "frameN", f"{frame - seen_before - 1:g} frame(s) missing before it",
-                       "missing frames", "kept row (gap left in time)")
+            report.add(
+                line,
+                "frameN",
+                f"{frame - seen_before - 1:g} frame(s) missing before it",
+                "missing frames",
+                "kept row (gap left in time)",
+            )
         try:
             xyz = [_number(cells[col[c]]) for c in needed[1:]]
         except ValueError:
@@ -290,7 +305,9 @@ def read_kinesis(path: Path | str, rate_hz: float | None = None) -> tuple[list[R
         samples = per_trial.setdefault(trial, [])
         if samples and frame <= samples[-1][0]:
             reason = "repeated frame" if frame == samples[-1][0] else "frame number goes backwards"
-            report.add(line, "frameN", cells[col["frameN"]], f"{reason} (after {samples[-1][0]:g})", "dropped row")
+            report.add(
+                line, "frameN", cells[col["frameN"]], f"{reason} (after {samples[-1][0]:g})", "dropped row"
+            )
             continue
         p = (xyz[0] / 1000.0, xyz[1] / 1000.0, xyz[2] / 1000.0)  # type: ignore[operator]
         if samples:
@@ -299,12 +316,22 @@ def read_kinesis(path: Path | str, rate_hz: float | None = None) -> tuple[list[R
             if jump > KINESIS_JUMP_M * gap and len(samples) == 1:
                 # A trial's first row left over from the previous trial: the outlier is that row.
                 stale = samples.pop()
-                report.add(int(stale[4]), "index", f"{jump * 1000:.1f} mm from the next row",
-                           "isolated first sample (stale from the previous trial)", "dropped row")
+                report.add(
+                    int(stale[4]),
+                    "index",
+                    f"{jump * 1000:.1f} mm from the next row",
+                    "isolated first sample (stale from the previous trial)",
+                    "dropped row",
+                )
                 report.accepted -= 1
             elif jump > KINESIS_JUMP_M * gap:
-                report.add(line, "index", f"{jump * 1000:.1f} mm in {gap:g} frame(s)",
-                           "position jump (tracking error)", "dropped row")
+                report.add(
+                    line,
+                    "index",
+                    f"{jump * 1000:.1f} mm in {gap:g} frame(s)",
+                    "position jump (tracking error)",
+                    "dropped row",
+                )
                 continue
         samples.append((frame, *p, line))
         report.accepted += 1
@@ -324,7 +351,9 @@ def read_assembly(path: Path | str, rate_hz: float = 30.0, joint: int = 1) -> tu
     """
     path = Path(path)
     report = ImportReport(str(path))
-    report.notes.append(f"sampling rate undocumented: {rate_hz} Hz assumed; joint {joint} (0 left wrist, 1 right)")
+    report.notes.append(
+        f"sampling rate undocumented: {rate_hz} Hz assumed; joint {joint} (0 left wrist, 1 right)"
+    )
     keep: list[tuple[float, float, float, float, int]] = []
     names = ["x", "y", "z"]
     with open(path) as f:
@@ -335,7 +364,7 @@ def read_assembly(path: Path | str, rate_hz: float = 30.0, joint: int = 1) -> tu
                 report.add(line, "<row>", f"{len(cells)} cells", "expected 18 cells", "dropped row")
                 continue
             try:
-                xyz = [_number(c) for c in cells[3 * joint: 3 * joint + 3]]
+                xyz = [_number(c) for c in cells[3 * joint : 3 * joint + 3]]
             except ValueError:
                 report.add(line, "<row>", text[:40], "not a number", "dropped row")
                 continue
@@ -349,8 +378,13 @@ def read_assembly(path: Path | str, rate_hz: float = 30.0, joint: int = 1) -> tu
                 gap = frame - keep[-1][0]
                 jump = math.dist(p, keep[-1][1:4])
                 if jump > ASSEMBLY_JUMP_M:
-                    report.add(line, f"joint{joint}", f"{jump:.3f} m in {gap:g} frame(s)",
-                               "position jump (pose-tracking error)", "dropped row")
+                    report.add(
+                        line,
+                        f"joint{joint}",
+                        f"{jump:.3f} m in {gap:g} frame(s)",
+                        "position jump (pose-tracking error)",
+                        "dropped row",
+                    )
                     continue
             keep.append((frame, *p, line))
             report.accepted += 1

@@ -96,10 +96,10 @@ def map_reach(trial: ReachTrial, a: np.ndarray, b: np.ndarray, rest_s: float) ->
     # Fill starting at the onset sample going back in time, then flip it so it ends at onset.
     rest_t, rest_x = _mirror_fill(still_t, still_before[::-1], rest_s)
     rest_x = rest_x[::-1]
-    reach_t = (trial.t[onset: grasp + 1] - trial.t[onset]) * time_scale + rest_t[-1]
-    reach_x = trial.xyz[onset: grasp + 1]
-    tail = trial.xyz[grasp: min(grasp + 8, len(trial.xyz))]
-    tail_t = (trial.t[grasp: grasp + len(tail)] - trial.t[grasp]) * time_scale
+    reach_t = (trial.t[onset : grasp + 1] - trial.t[onset]) * time_scale + rest_t[-1]
+    reach_x = trial.xyz[onset : grasp + 1]
+    tail = trial.xyz[grasp : min(grasp + 8, len(trial.xyz))]
+    tail_t = (trial.t[grasp : grasp + len(tail)] - trial.t[grasp]) * time_scale
     hold_t, hold_x = _mirror_fill(tail_t, tail, HOLD_S)
     hold_t = hold_t + reach_t[-1] + FRAME_PERIOD_S
     t = np.concatenate([rest_t[:-1], reach_t, hold_t])
@@ -120,6 +120,7 @@ def resample_nearest(rows: np.ndarray, period: float = FRAME_PERIOD_S) -> np.nda
 
 def choose_trials(trials: list[ReachTrial], count: int) -> list[ReachTrial]:
     """The cleanest recordings: long enough still phases and the fewest gaps, deterministic."""
+
     def gaps(tr: ReachTrial) -> float:
         return float(np.sum(np.diff(tr.t) > 1.5 / 85.0))
 
@@ -135,8 +136,17 @@ def real_reach_trials(scene: Scene, source: Path, seed: int) -> tuple[list[Trial
     for (start, end), trial in zip(TRAJECTORIES, chosen, strict=True):
         a, b = np.array(scene.point(start).position), np.array(scene.point(end).position)
         rows = resample_nearest(map_reach(trial, a, b, float(rng.uniform(*REST_S))))
-        samples = [Sample(t=float(r[0]), hand=(round(float(r[1]), 6), round(float(r[2]), 6), round(float(r[3]), 6)))
-                   for r in rows]
-        records.append(TrialRecord(samples, start, end, "kinesis-cc25",
-                                   f"kinesis rtgData.txt trial {trial.trial} (real reach, similarity-mapped)"))
+        samples = [
+            Sample(t=float(r[0]), hand=(round(float(r[1]), 6), round(float(r[2]), 6), round(float(r[3]), 6)))
+            for r in rows
+        ]
+        records.append(
+            TrialRecord(
+                samples,
+                start,
+                end,
+                "kinesis-cc25",
+                f"kinesis rtgData.txt trial {trial.trial} (real reach, similarity-mapped)",
+            )
+        )
     return records, report

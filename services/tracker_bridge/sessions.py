@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from schemas import keys
 from schemas.codec import DecodeError, decode, encode
@@ -44,7 +45,9 @@ class SessionFile:
 
     @property
     def trials(self) -> list[TrialInfo]:
-        return [e.message for e in self.events if isinstance(e.message, TrialInfo) and e.message.phase == "start"]
+        return [
+            e.message for e in self.events if isinstance(e.message, TrialInfo) and e.message.phase == "start"
+        ]
 
 
 def write_session(
@@ -65,9 +68,14 @@ def write_session(
             raise ValueError(f"trial {index} of {session_id} has no samples")
         t0 = trial.samples[0].t
         start_stamp = clock
-        info = dict(
-            cell=cell, session=session_id, trial=index, from_point=trial.from_point,
-            to_point=trial.to_point, participant=trial.participant, source=trial.source,
+        info: dict[str, Any] = dict(
+            cell=cell,
+            session=session_id,
+            trial=index,
+            from_point=trial.from_point,
+            to_point=trial.to_point,
+            participant=trial.participant,
+            source=trial.source,
         )
         start = TrialInfo(seq=trial_seq, stamp=start_stamp, frame_seq=seq, phase="start", **info)
         rec.write(trial_key, encode(start), _ns(start_stamp))
@@ -75,11 +83,14 @@ def write_session(
         stamp = start_stamp
         for sample in trial.samples:
             stamp = start_stamp + (sample.t - t0)
-            frame = frame_from_sample(sample, cell=cell, seq=seq, session=session_id, trial=index, stamp=stamp)
+            frame = frame_from_sample(
+                sample, cell=cell, seq=seq, session=session_id, trial=index, stamp=stamp
+            )
             rec.write(frame_key, encode(frame), _ns(stamp))
             seq += 1
-        end = TrialInfo(seq=trial_seq, stamp=stamp, frame_seq=seq - 1, phase="end",
-                        frames=len(trial.samples), **info)
+        end = TrialInfo(
+            seq=trial_seq, stamp=stamp, frame_seq=seq - 1, phase="end", frames=len(trial.samples), **info
+        )
         rec.write(trial_key, encode(end), _ns(stamp))
         trial_seq += 1
         clock = stamp + FRAME_PERIOD_S
@@ -99,7 +110,11 @@ def load_session(path: Path | str) -> SessionFile:
         parsed = parse_key(msg.topic)
         if parsed.suffix not in (keys.TRACKER_FRAME.suffix, keys.TRACKER_TRIAL.suffix):
             continue
-        model = keys.TRACKER_FRAME.model if parsed.suffix == keys.TRACKER_FRAME.suffix else keys.TRACKER_TRIAL.model
+        model = (
+            keys.TRACKER_FRAME.model
+            if parsed.suffix == keys.TRACKER_FRAME.suffix
+            else keys.TRACKER_TRIAL.model
+        )
         try:
             message = decode(msg.payload, model)
         except DecodeError as err:

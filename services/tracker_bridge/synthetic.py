@@ -128,12 +128,19 @@ def synth_trial(
             hand=_vec(hand[i]),
             hand_velocity=_vec(hand_velocity[i]),
             head_position=_vec(head[i]),
-            head_orientation=(float(head_q[i, 0]), float(head_q[i, 1]), float(head_q[i, 2]), float(head_q[i, 3])),
+            head_orientation=(
+                float(head_q[i, 0]),
+                float(head_q[i, 1]),
+                float(head_q[i, 2]),
+                float(head_q[i, 3]),
+            ),
             gaze_direction=_vec(gaze[i]),
         )
         for i in range(n)
     ]
-    return TrialRecord(samples, start, end, who.name, "synthetic min-jerk model (services/tracker_bridge/synthetic.py)")
+    return TrialRecord(
+        samples, start, end, who.name, "synthetic min-jerk model (services/tracker_bridge/synthetic.py)"
+    )
 
 
 def _vec(v: np.ndarray) -> tuple[float, float, float]:

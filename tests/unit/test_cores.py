@@ -64,7 +64,11 @@ def test_window_keeps_only_the_last_window_seconds() -> None:
 
 
 def test_hold_model_and_unknown_model() -> None:
-    assert make_model("none").predict(np.array([0.0]), np.array([[1.0, 2.0, 3.0]]), None, 0.3).mean == (1, 2, 3)
+    assert make_model("none").predict(np.array([0.0]), np.array([[1.0, 2.0, 3.0]]), None, 0.3).mean == (
+        1,
+        2,
+        3,
+    )
     with pytest.raises(ValueError, match="unknown predictor model 'gp'"):
         make_model("gp")
 
@@ -113,8 +117,16 @@ def test_kinematic_executor_does_not_move_over_a_stale_gap() -> None:
 
 
 def _info(phase: str, frame_seq: int, trial: int = 0) -> TrialInfo:
-    return TrialInfo(cell="c", seq=0, stamp=0.0, frame_seq=frame_seq, phase=phase, session="s", trial=trial,  # type: ignore[arg-type]
-                     frames=3 if phase == "end" else 0)
+    return TrialInfo(
+        cell="c",
+        seq=0,
+        stamp=0.0,
+        frame_seq=frame_seq,
+        phase=phase,
+        session="s",
+        trial=trial,  # type: ignore[arg-type]
+        frames=3 if phase == "end" else 0,
+    )
 
 
 def test_recorder_counts_gaps_and_waits_for_every_stream() -> None:

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -68,3 +69,11 @@ def test_scene_rejects_duplicate_ids() -> None:
     data["points"].append(dict(data["points"][0]))
     with pytest.raises(ValueError, match="duplicate point ids"):
         Scene.model_validate(data)
+
+
+def test_exported_json_schemas_are_current(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from schemas.export import export_json_schemas
+
+    committed = Path(__file__).resolve().parents[2] / "schemas" / "jsonschema"
+    for path in export_json_schemas(tmp_path):
+        assert path.read_text() == (committed / path.name).read_text(), f"run `make schemas`: {path.name} is stale"

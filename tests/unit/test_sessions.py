@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ def test_bundle_has_the_seven_trajectories_for_every_participant() -> None:
         assert routes == list(TRAJECTORIES), path
         frames = session.frames
         assert [f.seq for f in frames] == list(range(len(frames)))
-        assert all(b.stamp > a.stamp for a, b in zip(frames, frames[1:], strict=False))
+        assert all(b.stamp > a.stamp for a, b in pairwise(frames))
 
 
 def test_generator_reproduces_the_bundled_files(tmp_path: Path) -> None:
@@ -47,7 +48,7 @@ def test_replay_first_pass_is_the_stored_bytes_and_loops_stay_monotonic() -> Non
     second = list(replay.run(session.events))
     frames = [o.message for o in first + second if isinstance(o.message, TrackerFrame)]
     assert [f.seq for f in frames] == list(range(len(frames)))
-    assert all(b.stamp > a.stamp for a, b in zip(frames, frames[1:], strict=False))
+    assert all(b.stamp > a.stamp for a, b in pairwise(frames))
     ends = [o.message for o in second if isinstance(o.message, TrialInfo) and o.message.phase == "end"]
     assert all(e.frames > 0 for e in ends)
 
@@ -80,7 +81,10 @@ def test_csv_import_reports_every_dropped_row(tmp_path: Path) -> None:
     assert report.rows == 7 and report.accepted == 3 and report.dropped == 4
     reasons = [(p.row, p.reason) for p in report.problems]
     assert (3, "gaze not a unit vector") in reasons
-    assert (4, "tracker dropout (empty or NaN)") in reasons and (5, "tracker dropout (empty or NaN)") in reasons
+    assert (4, "tracker dropout (empty or NaN)") in reasons and (
+        5,
+        "tracker dropout (empty or NaN)",
+    ) in reasons
     assert any(r == 6 and "backwards" in why for r, why in reasons)
     assert (7, "not a number") in reasons
     assert "columns ignored: ['extra']" in report.notes
@@ -122,9 +126,13 @@ def test_kinesis_bad_file_is_refused_without_a_time_base_then_reported() -> None
 
 @needs_shared
 def test_assembly_nans_are_reported_row_by_row() -> None:
-    trial, report = read_assembly(SHARED_DATA / "reach" / "human_assembly" / "Task3" / "Human2" / "trial2.txt")
+    trial, report = read_assembly(
+        SHARED_DATA / "reach" / "human_assembly" / "Task3" / "Human2" / "trial2.txt"
+    )
     assert [(p.row, p.reason) for p in report.problems] == [
-        (212, "tracker dropout (NaN)"), (213, "tracker dropout (NaN)")]
+        (212, "tracker dropout (NaN)"),
+        (213, "tracker dropout (NaN)"),
+    ]
     assert not np.isnan(trial.xyz).any() and len(trial.t) == 1205
 
 
@@ -140,8 +148,11 @@ def test_motion_model_is_human() -> None:
             assert math.dist(x[0], a) < 0.01 and math.dist(x[-1], b) < 0.02
             assert t[0] == 0 and np.all(np.diff(t) > 0.02)
             # eye-hand coordination: gaze is on the target before the hand arrives
-            gaze_to_target = [i for i, s in enumerate(trial.samples) if s.gaze_direction and _angle_to(
-                s, b) < math.radians(5)]
+            gaze_to_target = [
+                i
+                for i, s in enumerate(trial.samples)
+                if s.gaze_direction and _angle_to(s, b) < math.radians(5)
+            ]
             hand_there = int(np.argmax(np.linalg.norm(x - np.array(b), axis=1) < 0.02))
             assert gaze_to_target and t[hand_there] - t[gaze_to_target[0]] > 0.2
 

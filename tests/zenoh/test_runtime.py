@@ -35,7 +35,9 @@ def node(service: str, cell: str, endpoint: str) -> Node:
 
 
 def frame(cell: str, seq: int, **changes: object) -> TrackerFrame:
-    base = TrackerFrame(cell=cell, seq=seq, frame_seq=seq, stamp=seq / 34, session="s", trial=0, hand=(0.1, 0.2, 0.3))
+    base = TrackerFrame(
+        cell=cell, seq=seq, frame_seq=seq, stamp=seq / 34, session="s", trial=0, hand=(0.1, 0.2, 0.3)
+    )
     return base.model_copy(update=changes)
 
 
@@ -49,7 +51,9 @@ class Inbox:
         wait_until(lambda: (self.node.poll(0.01), len(self.items) >= count)[1], 10, what)
 
     def wait_rejected(self, reason: str, count: int = 1) -> None:
-        wait_until(lambda: (self.node.poll(0.01), self.node.rejected[reason] >= count)[1], 10, f"{reason} rejection")
+        wait_until(
+            lambda: (self.node.poll(0.01), self.node.rejected[reason] >= count)[1], 10, f"{reason} rejection"
+        )
 
 
 def test_two_sessions_exchange_typed_messages(router: str, cell: str) -> None:
@@ -94,8 +98,18 @@ def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -
         raw.put(key, encode(frame(cell, 6)))
         inbox.wait(2, "the stream to go on after bad input")
         status = b.status()
-        assert status.rejected == {r: 1 for r in ("undecodable", "not_a_map", "non_finite", "schema", "wrong_cell",
-                                                  "duplicate_seq", "out_of_order")}
+        assert status.rejected == {
+            r: 1
+            for r in (
+                "undecodable",
+                "not_a_map",
+                "non_finite",
+                "schema",
+                "wrong_cell",
+                "duplicate_seq",
+                "out_of_order",
+            )
+        }
         assert status.rejected_by_key[key]["undecodable"] == 1
         assert status.last_rejection is not None and "seq 3 after 5" in status.last_rejection
 
@@ -104,7 +118,10 @@ def test_status_config_and_liveliness_are_served(router: str, cell: str) -> None
     with open_session("client", [router]) as observer:
         alive: list[str] = []
         observer.liveliness().declare_subscriber(
-            f"hri/{cell}/alive/*", lambda s: alive.append(f"{'PUT' if s.kind == zenoh.SampleKind.PUT else 'DELETE'} {s.key_expr}"), history=True)
+            f"hri/{cell}/alive/*",
+            lambda s: alive.append(f"{'PUT' if s.kind == zenoh.SampleKind.PUT else 'DELETE'} {s.key_expr}"),
+            history=True,
+        )
         with node("predictor", cell, router):
             wait_until(lambda: alive == [f"PUT hri/{cell}/alive/predictor"], 5, "liveliness token")
             [reply] = list(observer.get(keys.status_key(cell, "predictor"), timeout=5))
@@ -114,7 +131,9 @@ def test_status_config_and_liveliness_are_served(router: str, cell: str) -> None
             [reply] = list(observer.get(keys.config_key(cell, "predictor"), timeout=5))
             config = decode(reply.ok.payload.to_bytes(), ServiceConfig)
             assert config.settings["cell"] == cell and config.settings["connect"] == [router]
-        wait_until(lambda: alive[-1:] == [f"DELETE hri/{cell}/alive/predictor"], 5, "the token to go on close")
+        wait_until(
+            lambda: alive[-1:] == [f"DELETE hri/{cell}/alive/predictor"], 5, "the token to go on close"
+        )
 
 
 def test_a_wildcard_service_answers_for_every_cell(router: str) -> None:

@@ -1,0 +1,160 @@
+"""The real processes (router + five services) against recorded sessions."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from schemas import keys
+from schemas.codec import decode
+from schemas.messages import HandPrediction, RobotState, TargetDecision, TrialSummary
+from services.runtime.recording import read_messages
+from services.tracker_bridge.core import Sample
+from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
+from tests.conftest import REPO, Processes, processes, wait_until
+
+pytestmark = pytest.mark.integration
+ZENOH_CLI = str(Path(sys.executable).with_name("zenoh"))
+SESSION = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
+
+
+def start_stack(procs: Processes, endpoint: str, recording: Path, *extra: str) -> None:
+    procs.start("router", "router", "--listen", endpoint)
+    for service in ("predictor", "selector", "executor"):
+        procs.start(service, service, "--connect", endpoint, *extra)
+    procs.start("recorder", "recorder", "--connect", endpoint, "--out-file", str(recording))
+
+
+def trial_lines(procs: Processes) -> list[str]:
+    return [line for line in procs.log("recorder").splitlines() if "] " in line and " trial " in line]
+
+
+def test_accelerated_replay_records_every_frame_once_in_order_byte_identical(
+    tmp_path: Path, endpoint: str
+) -> None:
+    recording = tmp_path / "run.mcap"
+    session = load_session(SESSION)
+    with processes(tmp_path) as procs:
+        start_stack(procs, endpoint, recording)
+        bridge = procs.start(
+            "bridge", "tracker_bridge", "--connect", endpoint, "--pacing", "acked", "--sessions", str(SESSION)
+        )
+        assert bridge.wait(180) == 0, procs.log("bridge")
+        wait_until(lambda: len(trial_lines(procs)) == len(session.trials), 30, "a summary line per trial")
+        assert procs.stop("recorder") == 0
+        done = re.search(r"done: (\d+) frames in ([\d.]+) s \((\d+) frames/s\)", procs.log("bridge"))
+        assert done is not None and int(done.group(1)) == len(session.frames)
+        print(f"\nacked replay: {done.group(0)}")
+
+    recorded = list(read_messages(recording))
+    frames = [m.payload for m in recorded if m.topic == keys.TRACKER_FRAME.key("cell0")]
+    assert frames == [e.payload for e in session.events if e.message in session.frames]
+    n = len(session.frames)
+    for stream, model in (
+        (keys.PREDICTOR_HAND, HandPrediction),
+        (keys.SELECTOR_TARGET, TargetDecision),
+        (keys.EXECUTOR_STATE, RobotState),
+    ):
+        lineage = [decode(m.payload, model).frame_seq for m in recorded if m.topic == stream.key("cell0")]
+        assert sorted(lineage) == list(range(n)), f"{stream.suffix}: not one per frame"
+    summaries = [
+        decode(m.payload, TrialSummary) for m in recorded if m.topic == keys.RECORDER_TRIAL.key("cell0")
+    ]
+    assert [s.trial for s in summaries] == list(range(len(session.trials)))
+    for s in summaries:
+        assert s.frames == s.frames_announced > 0
+        assert all(v.seq_gaps == 0 for v in s.streams.values()) and s.rejected == {}
+        for suffix in ("tracker/frame", "predictor/hand", "selector/target", "executor/state"):
+            assert s.streams[suffix].messages == s.frames
+
+
+def short_session(path: Path) -> Path:
+    """Two 3 s trials cut from the real session, so trial summaries come quickly."""
+    frames = load_session(SESSION).frames
+    trials = []
+    for start, (a, b) in ((0, (2, 11)), (400, (5, 18))):
+        chunk = frames[start : start + 102]
+        trials.append(TrialRecord([Sample(t=f.stamp, hand=f.hand) for f in chunk], a, b, "test"))
+    return write_session(path, "short", trials)
+
+
+def zenoh_cli(endpoint: str, *args: str, timeout: float = 20) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [ZENOH_CLI, "--connect", endpoint, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO
+    )
+
+
+def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path, endpoint: str) -> None:
+    session = short_session(tmp_path / "short.mcap")
+    with processes(tmp_path) as procs:
+        start_stack(procs, endpoint, tmp_path / "run.mcap")
+        watch_log = open(tmp_path / "watch.log", "w")
+        watcher = subprocess.Popen(
+            [ZENOH_CLI, "--connect", endpoint, "subscribe", "-k", "hri/**", "--decoder", "hapticflow"],
+            stdout=watch_log,
+            stderr=subprocess.STDOUT,
+            cwd=REPO,
+        )
+        try:
+            procs.start(
+                "bridge",
+                "tracker_bridge",
+                "--connect",
+                endpoint,
+                "--pacing",
+                "speedup",
+                "--speed",
+                "2",
+                "--loop",
+                "--sessions",
+                str(session),
+            )
+            wait_until(
+                lambda: "executor/state" in (tmp_path / "watch.log").read_text(), 60, "decoded robot states"
+            )
+            started = time.monotonic()
+            for _ in range(3):
+                put = zenoh_cli(endpoint, "put", "-k", "hri/cell0/tracker/frame", "-v", "garbage")
+                assert put.returncode == 0, put.stderr
+            wait_until(lambda: len(trial_lines(procs)) >= 2, 60, "two trial summaries")
+            elapsed = time.monotonic() - started
+        finally:
+            watcher.terminate()
+            watcher.wait(10)
+            watch_log.close()
+        lines = [
+            json.loads(line)
+            for line in (tmp_path / "watch.log").read_text().splitlines()
+            if line.startswith("{")
+        ]
+        seen = {line["key"].split("/", 2)[2] for line in lines if "message" in line}
+        assert {
+            "tracker/frame",
+            "tracker/trial",
+            "predictor/hand",
+            "selector/target",
+            "executor/state",
+            "executor/event",
+            "recorder/trial",
+        } <= seen, seen
+        garbage = [line for line in lines if "error" in line]
+        assert len(garbage) == 3 and all(g["error"].startswith("undecodable") for g in garbage), garbage
+
+        # the rate holds: every frame left on time (2 x 34 Hz) and the predictor kept up
+        got = zenoh_cli(endpoint, "get", "-s", "hri/cell0/tracker_bridge/status", "--decoder", "hapticflow")
+        bridge = json.loads(got.stdout.strip().splitlines()[-1])["message"]["extra"]
+        print(f"\nbridge at 2x with garbage: {bridge}")
+        assert bridge["max_lag_ms"] < 100 and bridge["late_frames"] <= 2, bridge
+        for service in ("predictor", "selector"):
+            got = zenoh_cli(endpoint, "get", "-s", f"hri/cell0/{service}/status", "--decoder", "hapticflow")
+            status = json.loads(got.stdout.strip().splitlines()[-1])["message"]
+            assert status["rejected"].get("undecodable") == 3, status
+            assert "garbage" in status["last_rejection"]
+            assert status["messages_in"]["tracker/frame"] >= bridge["frames_published"] - 5
+        assert elapsed < 30
