@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -115,6 +116,34 @@ def sessions_inspect(path: Path) -> None:
     except Exception as err:  # a recording cut short has no summary section
         info["metadata"] = f"unavailable: {err}"
     typer.echo(json.dumps(info, indent=2))
+
+
+@sessions_app.command("latency")
+def sessions_latency(
+    recording: Path,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
+) -> None:
+    """Per-hop latency (p50/p99/max, ms) of a run recorded by the recorder."""
+    from schemas.codec import DecodeError, decode
+    from schemas.keys import parse_key
+    from schemas.messages import Message
+    from services.recorder.latency import hop_latencies, summarise
+    from services.runtime.recording import read_messages
+
+    def messages() -> Iterator[Message]:
+        for m in read_messages(recording):
+            model = parse_key(m.topic).model
+            if model is not None and issubclass(model, Message):
+                try:
+                    yield decode(m.payload, model)
+                except DecodeError as err:
+                    typer.echo(f"skipping a message on {m.topic}: {err}", err=True)
+
+    figures = summarise(hop_latencies(messages()))
+    text = json.dumps(figures, indent=2)
+    typer.echo(text)
+    if json_out:
+        json_out.write_text(text + "\n")
 
 
 @app.command()

@@ -27,6 +27,7 @@ def generate_bundle(out_dir: Path = SESSIONS_DIR, seed: int | None = None) -> li
             )
         )
     trials, report = real_reach_trials(scene, KINESIS_SOURCE, seed)
+    report.source = str(KINESIS_SOURCE.relative_to(SESSIONS_DIR.parent))  # same text in every clone
     written.append(
         write_session(
             out_dir / "real" / "kinesis-cc25.mcap",
