@@ -25,8 +25,7 @@ def hop_latencies(messages: Iterable[Message]) -> dict[str, list[float]]:
             targets[(m.cell, m.frame_seq)] = m
         elif isinstance(m, RobotState):
             states.append(m)
-    hops: dict[str, list[float]] = {"tracker->predictor": [], "tracker->selector": [], "selector->executor": [],
-                                    "end_to_end": []}
+    hops: dict[str, list[float]] = {"selector->executor": [], "end_to_end": []}
     hops["tracker->predictor"] = [p.recv_wall - p.frame_wall for p in predictions.values()]
     hops["tracker->selector"] = [t.recv_wall - t.frame_wall for t in targets.values()]
     for s in states:
@@ -42,6 +41,10 @@ def summarise(samples: dict[str, list[float]]) -> dict[str, dict[str, float]]:
     for name, values in samples.items():
         if values:
             ms = np.array(values) * 1e3
-            out[name] = {"n": float(len(ms)), "p50_ms": float(np.percentile(ms, 50)),
-                         "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
+            out[name] = {
+                "n": float(len(ms)),
+                "p50_ms": float(np.percentile(ms, 50)),
+                "p99_ms": float(np.percentile(ms, 99)),
+                "max_ms": float(ms.max()),
+            }
     return out

@@ -76,4 +76,6 @@ def test_exported_json_schemas_are_current(tmp_path) -> None:  # type: ignore[no
 
     committed = Path(__file__).resolve().parents[2] / "schemas" / "jsonschema"
     for path in export_json_schemas(tmp_path):
-        assert path.read_text() == (committed / path.name).read_text(), f"run `make schemas`: {path.name} is stale"
+        assert path.read_text() == (committed / path.name).read_text(), (
+            f"run `make schemas`: {path.name} is stale"
+        )
