@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import logging
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -10,6 +12,7 @@ import zenoh
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 PROFILES = DEPLOY / "zenoh"
+log = logging.getLogger("hapticflow.runtime")
 
 
 def profile_path(profile: str | Path) -> Path:
@@ -34,6 +37,20 @@ def load_config(profile: str | Path, connect: Sequence[str] = (), listen: Sequen
 
 
 def open_session(
-    profile: str | Path = "client", connect: Sequence[str] = (), listen: Sequence[str] = ()
+    profile: str | Path = "client",
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    retry_s: float = 30.0,
 ) -> zenoh.Session:
-    return zenoh.open(load_config(profile, connect, listen))
+    """Open a session, retrying for up to ``retry_s`` while the router is not up yet."""
+    deadline = time.monotonic() + retry_s
+    delay = 0.05
+    while True:
+        try:
+            return zenoh.open(load_config(profile, connect, listen))
+        except zenoh.ZError as err:
+            if time.monotonic() + delay > deadline:
+                raise
+            log.info("Zenoh not reachable yet (%s); retrying in %.2f s", str(err).split("!")[0], delay)
+            time.sleep(delay)
+            delay = min(delay * 2, 1.0)

@@ -15,11 +15,13 @@ from typing import Literal
 from pydantic import Field
 
 from schemas import keys
+from schemas.codec import REASONS, DecodeError
 from schemas.messages import RobotState, TrackerFrame
 from services.runtime import Node, Received
 from services.runtime.service import serve
 from services.runtime.settings import ServiceSettings, settings_config
-from services.tracker_bridge.core import Pacer, Replay
+from services.tracker_bridge.core import LiveSource, Pacer, Replay, frame_from_sample
+from services.tracker_bridge.live import UdpJsonSource
 from services.tracker_bridge.sessions import FRAME_PERIOD_S, bundled_sessions, load_session
 
 DOWNSTREAM = ("predictor", "selector", "executor", "recorder")
@@ -39,15 +41,20 @@ class BridgeSettings(ServiceSettings):
     )
     wait_timeout_s: float = Field(default=60.0, gt=0)
     exit_when_done: bool = True
+    source: Literal["sessions", "udp"] = Field(
+        default="sessions", description="Recorded sessions or a live tracker."
+    )
+    udp_listen: str = Field(default="127.0.0.1:7460", description="host:port of the live UDP JSON source.")
+    live_session: str = Field(default="live", description="Session id of live frames.")
 
 
 class Bridge:
     def __init__(self, node: Node, settings: BridgeSettings) -> None:
         self.node, self.settings = node, settings
         paths = settings.sessions or bundled_sessions()
-        if not paths:
+        if not paths and settings.source == "sessions":
             raise FileNotFoundError("no sessions given and none bundled under sessions/")
-        self.sessions = [load_session(p) for p in paths]
+        self.sessions = [load_session(p) for p in paths] if settings.source == "sessions" else []
         self.replay = Replay(node.cell)
         self.frames = node.publisher(keys.TRACKER_FRAME)
         self.trials = node.publisher(keys.TRACKER_TRIAL)
@@ -145,6 +152,33 @@ class Bridge:
             self.ack_timeouts,
         )
 
+    def run_live(self, source: LiveSource) -> None:
+        """Publish each live sample as a frame the moment it arrives (one trial, index 0)."""
+        self.started_wall = time.time()
+        self.wait_for_pipeline()
+        last_t: float | None = None
+        self.node.log.info("live source %s ready", type(source).__name__)
+        for item in source.samples():
+            if self.node.stop_event.is_set():
+                break
+            self.node.poll(0)
+            if item is None:
+                continue
+            if isinstance(item, ValueError):
+                reason = getattr(item, "reason", "schema")
+                self.node.reject("live", DecodeError(reason if reason in REASONS else "schema", str(item)))
+                continue
+            if last_t is not None and item.t <= last_t:
+                self.node.reject("live", DecodeError("out_of_order", f"t {item.t} not after {last_t}"))
+                continue
+            last_t = item.t
+            seq = self.replay.frame_seq
+            self.replay.frame_seq += 1
+            frame = frame_from_sample(item, cell=self.node.cell, seq=seq, session=source.session_id, trial=0)
+            self.frames.put(frame)
+            self.published += 1
+        source.close()
+
     def _await_ack(self, frame_seq: int) -> None:
         if frame_seq < 0:
             return
@@ -159,7 +193,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     def build(node: Node, settings: BridgeSettings) -> Callable[[], None] | None:
         bridge = Bridge(node, settings)
         node.install_signal_handlers()
-        bridge.run()
+        if settings.source == "udp":
+            bridge.run_live(UdpJsonSource(settings.udp_listen, settings.live_session))
+        else:
+            bridge.run()
         if settings.exit_when_done:
             node.stop_event.set()
         return None

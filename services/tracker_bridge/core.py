@@ -30,16 +30,17 @@ class Sample:
 
 
 class LiveSource(Protocol):
-    """What a real tracker implements (OpenVR poller, a Unity UDP publisher, ...).
+    """What a real tracker implements (an OpenVR poller, a Unity publisher, ...).
 
-    ``samples`` blocks until the next reading and yields it with ``t`` in seconds on a monotonic
-    clock of the source; the bridge publishes each as a frame as soon as it arrives. ``trials``
-    are optional: a source that knows the task announces them with ``trial_starts``.
+    ``samples`` yields each reading as it arrives, with ``t`` in seconds on a monotonic clock of
+    the source; the bridge publishes it as a frame at once. It may yield a ``ValueError`` with a
+    ``reason`` for a reading it could not parse (counted, not published) and ``None`` when nothing
+    arrived for a while (so the bridge can check for shutdown). ``live.UdpJsonSource`` is one.
     """
 
     session_id: str
 
-    def samples(self) -> Iterator[Sample]: ...
+    def samples(self) -> Iterator[Sample | ValueError | None]: ...
 
     def close(self) -> None: ...
 
