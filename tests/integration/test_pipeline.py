@@ -13,7 +13,7 @@ import pytest
 
 from schemas import keys
 from schemas.codec import decode
-from schemas.messages import HandPrediction, RobotState, TargetDecision, TrialSummary
+from schemas.messages import HandPrediction, RobotState, TargetDecision, TrackerFrame, TrialSummary
 from services.runtime.recording import read_messages
 from services.tracker_bridge.core import Sample
 from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
@@ -24,11 +24,11 @@ ZENOH_CLI = str(Path(sys.executable).with_name("zenoh"))
 SESSION = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
 
 
-def start_stack(procs: Processes, endpoint: str, recording: Path, *extra: str) -> None:
+def start_stack(procs: Processes, endpoint: str, recording: Path, *recorder_args: str) -> None:
     procs.start("router", "router", "--listen", endpoint)
     for service in ("predictor", "selector", "executor"):
-        procs.start(service, service, "--connect", endpoint, *extra)
-    procs.start("recorder", "recorder", "--connect", endpoint, "--out-file", str(recording))
+        procs.start(service, service, "--connect", endpoint)
+    procs.start("recorder", "recorder", "--connect", endpoint, "--out-file", str(recording), *recorder_args)
 
 
 def trial_lines(procs: Processes) -> list[str]:
@@ -158,3 +158,33 @@ def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path
             assert "garbage" in status["last_rejection"]
             assert status["messages_in"]["tracker/frame"] >= bridge["frames_published"] - 5
         assert elapsed < 30
+
+
+def test_a_killed_recorder_leaves_a_readable_recording(tmp_path: Path, endpoint: str) -> None:
+    recording = tmp_path / "killed.mcap"
+    session = short_session(tmp_path / "short.mcap")
+    with processes(tmp_path) as procs:
+        start_stack(procs, endpoint, recording, "--flush-s", "0.2")
+        procs.start(
+            "bridge",
+            "tracker_bridge",
+            "--connect",
+            endpoint,
+            "--pacing",
+            "speedup",
+            "--speed",
+            "4",
+            "--loop",
+            "--sessions",
+            str(session),
+        )
+        wait_until(
+            lambda: recording.exists() and recording.stat().st_size > 30_000, 60, "a few flushed chunks"
+        )
+        procs.procs["recorder"].kill()  # SIGKILL: no footer, no summary section
+        procs.procs["recorder"].wait(10)
+        size = recording.stat().st_size
+    recorded = list(read_messages(recording))
+    frames = [decode(m.payload, TrackerFrame) for m in recorded if m.topic == keys.TRACKER_FRAME.key("cell0")]
+    assert len(frames) > 100, size
+    assert [f.seq for f in frames] == list(range(len(frames)))  # nothing lost before the last chunk
