@@ -159,26 +159,8 @@ def read_tracker_csv(path: Path | str) -> tuple[list[TrialRecord], ImportReport]
                 report.add(line, "t", row["t"], f"{reason} (previous {last_t[trial_id]})", "dropped row")
                 continue
             last_t[trial_id] = t
-            gaze = _group(row, GAZE, line, report)
-            if gaze is not None:
-                norm = math.sqrt(sum(g * g for g in gaze))
-                if norm == 0:
-                    report.add(line, "gaze", gaze, "zero gaze direction", "ignored field")
-                    gaze = None
-                else:
-                    if abs(norm - 1) > UNIT_TOLERANCE:
-                        report.add(line, "gaze", f"|g|={norm:.3f}", "gaze not a unit vector", "normalised")
-                    gaze = tuple(g / norm for g in gaze)
-            quat = _group(row, HEAD_Q, line, report)
-            if quat is not None:
-                qn = math.sqrt(sum(q * q for q in quat))
-                if qn == 0:
-                    report.add(line, "head_q", quat, "zero quaternion", "ignored field")
-                    quat = None
-                else:
-                    if abs(qn - 1) > UNIT_TOLERANCE:
-                        report.add(line, "head_q", f"|q|={qn:.3f}", "quaternion not unit", "normalised")
-                    quat = tuple(q / qn for q in quat)
+            gaze = _unit(_group(row, GAZE, line, report), "gaze", line, report)
+            quat = _unit(_group(row, HEAD_Q, line, report), "head_q", line, report)
             record = trials.get(trial_id)
             if record is None:
                 record = trials[trial_id] = TrialRecord(
@@ -200,6 +182,21 @@ def read_tracker_csv(path: Path | str) -> tuple[list[TrialRecord], ImportReport]
             report.accepted += 1
     report.check_accounting()
     return [trials[k] for k in trials if trials[k].samples], report
+
+
+def _unit(
+    values: tuple[float, ...] | None, name: str, line: int, report: ImportReport
+) -> tuple[float, ...] | None:
+    """A direction or quaternion scaled to unit length; a zero one is ignored (both reported)."""
+    if values is None:
+        return None
+    norm = math.sqrt(sum(v * v for v in values))
+    if norm == 0:
+        report.add(line, name, values, f"zero {name}", "ignored field")
+        return None
+    if abs(norm - 1) > UNIT_TOLERANCE:
+        report.add(line, name, f"|{name}|={norm:.3f}", f"{name} not of unit length", "normalised")
+    return tuple(v / norm for v in values)
 
 
 def _is_number_or_empty(text: str | None) -> bool:

@@ -31,6 +31,22 @@ def start_stack(procs: Processes, endpoint: str, recording: Path, *recorder_args
     procs.start("recorder", "recorder", "--connect", endpoint, "--out-file", str(recording), *recorder_args)
 
 
+def start_looping_bridge(procs: Processes, endpoint: str, session: Path, speed: float) -> None:
+    procs.start(
+        "bridge",
+        "tracker_bridge",
+        "--connect",
+        endpoint,
+        "--pacing",
+        "speedup",
+        "--speed",
+        str(speed),
+        "--loop",
+        "--sessions",
+        str(session),
+    )
+
+
 def trial_lines(procs: Processes) -> list[str]:
     return [line for line in procs.log("recorder").splitlines() if "] " in line and " trial " in line]
 
@@ -102,26 +118,17 @@ def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path
             cwd=REPO,
         )
         try:
-            procs.start(
-                "bridge",
-                "tracker_bridge",
-                "--connect",
-                endpoint,
-                "--pacing",
-                "speedup",
-                "--speed",
-                "2",
-                "--loop",
-                "--sessions",
-                str(session),
-            )
+            start_looping_bridge(procs, endpoint, session, speed=2)
             wait_until(
                 lambda: "executor/state" in (tmp_path / "watch.log").read_text(), 60, "decoded robot states"
             )
             started = time.monotonic()
-            for _ in range(3):
+            # A one-shot CLI session can exit before its put is routed; put until three got through.
+            for _ in range(10):
                 put = zenoh_cli(endpoint, "put", "-k", "hri/cell0/tracker/frame", "-v", "garbage")
                 assert put.returncode == 0, put.stderr
+                if (tmp_path / "watch.log").read_text().count('"error":"undecodable') >= 3:
+                    break
             wait_until(lambda: len(trial_lines(procs)) >= 2, 60, "two trial summaries")
             elapsed = time.monotonic() - started
         finally:
@@ -144,7 +151,7 @@ def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path
             "recorder/trial",
         } <= seen, seen
         garbage = [line for line in lines if "error" in line]
-        assert len(garbage) == 3 and all(g["error"].startswith("undecodable") for g in garbage), garbage
+        assert len(garbage) >= 3 and all(g["error"].startswith("undecodable") for g in garbage), garbage
 
         # the rate holds: every frame left on time (2 x 34 Hz) and the predictor kept up
         got = zenoh_cli(endpoint, "get", "-s", "hri/cell0/tracker_bridge/status", "--decoder", "hapticflow")
@@ -154,7 +161,9 @@ def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path
         for service in ("predictor", "selector"):
             got = zenoh_cli(endpoint, "get", "-s", f"hri/cell0/{service}/status", "--decoder", "hapticflow")
             status = json.loads(got.stdout.strip().splitlines()[-1])["message"]
-            assert status["rejected"].get("undecodable") == 3, status
+            assert set(status["rejected"]) == {"undecodable"} and status["rejected"]["undecodable"] >= 3, (
+                status
+            )
             assert "garbage" in status["last_rejection"]
             assert status["messages_in"]["tracker/frame"] >= bridge["frames_published"] - 5
         assert elapsed < 30
@@ -165,19 +174,7 @@ def test_a_killed_recorder_leaves_a_readable_recording(tmp_path: Path, endpoint:
     session = short_session(tmp_path / "short.mcap")
     with processes(tmp_path) as procs:
         start_stack(procs, endpoint, recording, "--flush-s", "0.2")
-        procs.start(
-            "bridge",
-            "tracker_bridge",
-            "--connect",
-            endpoint,
-            "--pacing",
-            "speedup",
-            "--speed",
-            "4",
-            "--loop",
-            "--sessions",
-            str(session),
-        )
+        start_looping_bridge(procs, endpoint, session, speed=4)
         wait_until(
             lambda: recording.exists() and recording.stat().st_size > 30_000, 60, "a few flushed chunks"
         )

@@ -80,7 +80,7 @@ def test_csv_import_reports_every_dropped_row(tmp_path: Path) -> None:
     trials, report = read_tracker_csv(csv)
     assert report.rows == 7 and report.accepted == 3 and report.dropped == 4
     reasons = [(p.row, p.reason) for p in report.problems]
-    assert (3, "gaze not a unit vector") in reasons
+    assert (3, "gaze not of unit length") in reasons
     assert (4, "tracker dropout (empty or NaN)") in reasons and (
         5,
         "tracker dropout (empty or NaN)",
