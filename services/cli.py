@@ -19,7 +19,9 @@ app = typer.Typer(
 schemas_app = typer.Typer(help="Message schemas.", no_args_is_help=True)
 sessions_app = typer.Typer(help="Recorded sessions: generate, import, inspect.", no_args_is_help=True)
 app.add_typer(schemas_app, name="schemas")
+bench_app = typer.Typer(help="Benchmarks: print and save figures.", no_args_is_help=True)
 app.add_typer(sessions_app, name="sessions")
+app.add_typer(bench_app, name="bench")
 
 SERVICES = ("router", "tracker_bridge", "predictor", "selector", "executor", "recorder")
 
@@ -144,6 +146,25 @@ def sessions_latency(
     typer.echo(text)
     if json_out:
         json_out.write_text(text + "\n")
+
+
+@bench_app.command("replay")
+def bench_replay(
+    session: Annotated[
+        Path | None, typer.Option(help="Session to replay (default: the real kinesis one).")
+    ] = None,
+    pacing: Annotated[
+        str, typer.Option(help="acked (fastest, flow control), speedup or realtime.")
+    ] = "acked",
+    inflight: Annotated[int, typer.Option(help="Frames ahead of the last acknowledged one (acked).")] = 1,
+    speed: Annotated[float, typer.Option(help="Speed factor for speedup.")] = 1.0,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
+) -> None:
+    """Replay a session through the six real processes; print frames/s and per-hop latency."""
+    from services.bench import bench_replay as run
+    from services.bench import default_session, write_json
+
+    typer.echo(write_json(run(session or default_session(), pacing, inflight, speed), json_out))
 
 
 @app.command()

@@ -15,23 +15,17 @@ from schemas import keys
 from schemas.codec import decode
 from schemas.messages import HandPrediction, RobotState, TargetDecision, TrackerFrame, TrialSummary
 from services.runtime.recording import read_messages
+from services.stack import REPO, Stack
 from services.tracker_bridge.core import Sample
 from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
-from tests.conftest import REPO, Processes, processes, wait_until
+from tests.conftest import processes, wait_until
 
 pytestmark = pytest.mark.integration
 ZENOH_CLI = str(Path(sys.executable).with_name("zenoh"))
 SESSION = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
 
 
-def start_stack(procs: Processes, endpoint: str, recording: Path, *recorder_args: str) -> None:
-    procs.start("router", "router", "--listen", endpoint)
-    for service in ("predictor", "selector", "executor"):
-        procs.start(service, service, "--connect", endpoint)
-    procs.start("recorder", "recorder", "--connect", endpoint, "--out-file", str(recording), *recorder_args)
-
-
-def start_looping_bridge(procs: Processes, endpoint: str, session: Path, speed: float) -> None:
+def start_looping_bridge(procs: Stack, endpoint: str, session: Path, speed: float) -> None:
     procs.start(
         "bridge",
         "tracker_bridge",
@@ -47,7 +41,7 @@ def start_looping_bridge(procs: Processes, endpoint: str, session: Path, speed: 
     )
 
 
-def trial_lines(procs: Processes) -> list[str]:
+def trial_lines(procs: Stack) -> list[str]:
     return [line for line in procs.log("recorder").splitlines() if "] " in line and " trial " in line]
 
 
@@ -57,7 +51,7 @@ def test_accelerated_replay_records_every_frame_once_in_order_byte_identical(
     recording = tmp_path / "run.mcap"
     session = load_session(SESSION)
     with processes(tmp_path) as procs:
-        start_stack(procs, endpoint, recording)
+        procs.start_pipeline(endpoint, recording)
         bridge = procs.start(
             "bridge", "tracker_bridge", "--connect", endpoint, "--pacing", "acked", "--sessions", str(SESSION)
         )
@@ -109,7 +103,7 @@ def zenoh_cli(endpoint: str, *args: str, timeout: float = 20) -> subprocess.Comp
 def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path, endpoint: str) -> None:
     session = short_session(tmp_path / "short.mcap")
     with processes(tmp_path) as procs:
-        start_stack(procs, endpoint, tmp_path / "run.mcap")
+        procs.start_pipeline(endpoint, tmp_path / "run.mcap")
         watch_log = open(tmp_path / "watch.log", "w")
         watcher = subprocess.Popen(
             [ZENOH_CLI, "--connect", endpoint, "subscribe", "-k", "hri/**", "--decoder", "hapticflow"],
@@ -173,7 +167,7 @@ def test_a_killed_recorder_leaves_a_readable_recording(tmp_path: Path, endpoint:
     recording = tmp_path / "killed.mcap"
     session = short_session(tmp_path / "short.mcap")
     with processes(tmp_path) as procs:
-        start_stack(procs, endpoint, recording, "--flush-s", "0.2")
+        procs.start_pipeline(endpoint, recording, ("--flush-s", "0.2"))
         start_looping_bridge(procs, endpoint, session, speed=4)
         wait_until(
             lambda: recording.exists() and recording.stat().st_size > 30_000, 60, "a few flushed chunks"

@@ -157,3 +157,14 @@ def test_encoding_is_attached_to_published_samples(router: str, cell: str) -> No
         pub.put(frame(cell, 0))
         wait_until(lambda: len(got) == 1, 5, "sample")
         assert str(got[0].encoding) == "application/msgpack;TrackerFrame/1"
+
+
+@pytest.mark.parametrize("profile", ["client", "peer"])
+def test_each_profile_connects_through_the_router(router: str, cell: str, profile: str) -> None:
+    settings = ServiceSettings(cell=cell, connect=[router], zenoh=profile)
+    with Node("pub", settings) as a, node("sub", cell, router) as b:
+        inbox = Inbox(b)
+        pub = a.publisher(keys.TRACKER_FRAME)
+        wait_until(lambda: pub._pub.matching_status.matching, 5, "a matching subscriber")
+        pub.put(frame(cell, 0))
+        inbox.wait(1)
