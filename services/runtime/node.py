@@ -212,7 +212,9 @@ class Node:
                 )
             if sub.check_seq:
                 last = self._last_seq.get(key)
-                if last is not None and message.seq <= last and message.seq != 0:
+                # seq 0 after a higher one is a restarted publisher, which starts counting again
+                restarted = message.seq == 0 and last is not None and last > 0
+                if last is not None and message.seq <= last and not restarted:
                     reason = "duplicate_seq" if message.seq == last else "out_of_order"
                     raise DecodeError(reason, f"seq {message.seq} after {last} on {key}")
                 self._last_seq[key] = message.seq

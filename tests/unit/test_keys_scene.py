@@ -79,3 +79,21 @@ def test_exported_json_schemas_are_current(tmp_path) -> None:  # type: ignore[no
         assert path.read_text() == (committed / path.name).read_text(), (
             f"run `make schemas`: {path.name} is stale"
         )
+
+
+SCENE_CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "scene" / "lobbybot_points.csv"
+
+
+@pytest.mark.skipif(not SCENE_CSV.exists(), reason=f"shared data not at {SCENE_CSV}")
+def test_scene_file_is_the_authors_csv() -> None:
+    import csv
+
+    scene = load_scene()
+    rows = list(csv.DictReader(SCENE_CSV.open()))
+    assert len(rows) == len(scene.points)
+    for row in rows:
+        p = scene.point(int(row["id"]))
+        assert p.kind == row["kind"]
+        assert p.position == pytest.approx((float(row["robot_x"]), float(row["robot_y"]), float(row["robot_z"])))
+    assert scene.partition.normal == pytest.approx((0.707, 0.707, 0.0), abs=1e-3)
+    assert scene.partition.offset == pytest.approx(-0.346)

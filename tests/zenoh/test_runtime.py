@@ -97,6 +97,8 @@ def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -
         inbox.wait_rejected("out_of_order")
         raw.put(key, encode(frame(cell, 6)))
         inbox.wait(2, "the stream to go on after bad input")
+        raw.put(key, encode(frame(cell, 0)))  # a restarted publisher counts from 0 again
+        inbox.wait(3, "a restarted publisher's first frame")
         status = b.status()
         assert status.rejected == {
             r: 1
