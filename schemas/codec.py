@@ -22,6 +22,7 @@ REASONS = (
     "duplicate_seq",  # the same seq again from the same publisher
     "out_of_order",  # a seq lower than one already seen
     "unknown_key",  # a key expression that carries no known model
+    "handler_error",  # a valid message the service's core failed on (a bug: logged with its traceback)
 )
 
 M = TypeVar("M", bound=BaseModel)

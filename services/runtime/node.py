@@ -224,7 +224,11 @@ class Node:
         self.messages_in[suffix] += 1
         attachment = sample.attachment
         pub_wall = decode_attachment(attachment.to_bytes() if attachment is not None else None)
-        sub.handler(message, Received(key, message.cell, recv_wall, pub_wall, payload))
+        try:
+            sub.handler(message, Received(key, message.cell, recv_wall, pub_wall, payload))
+        except Exception as exc:  # a core's bug must not stop the service: count it, log it, go on
+            self.log.exception("handler failed on %s seq %s", key, message.seq)
+            self.reject(key, DecodeError("handler_error", f"{type(exc).__name__}: {exc}"))
 
     # -- bad input ----------------------------------------------------------------------------
 

@@ -94,6 +94,8 @@ def test_scene_file_is_the_authors_csv() -> None:
     for row in rows:
         p = scene.point(int(row["id"]))
         assert p.kind == row["kind"]
-        assert p.position == pytest.approx((float(row["robot_x"]), float(row["robot_y"]), float(row["robot_z"])))
+        assert p.position == pytest.approx(
+            (float(row["robot_x"]), float(row["robot_y"]), float(row["robot_z"]))
+        )
     assert scene.partition.normal == pytest.approx((0.707, 0.707, 0.0), abs=1e-3)
     assert scene.partition.offset == pytest.approx(-0.346)

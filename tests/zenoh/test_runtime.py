@@ -170,3 +170,22 @@ def test_each_profile_connects_through_the_router(router: str, cell: str, profil
         wait_until(lambda: pub._pub.matching_status.matching, 5, "a matching subscriber")
         pub.put(frame(cell, 0))
         inbox.wait(1)
+
+
+def test_a_failing_handler_is_counted_and_the_service_goes_on(router: str, cell: str) -> None:
+    with node("pub", cell, router) as a, node("sub", cell, router) as b:
+        seen: list[int] = []
+
+        def handler(message: TrackerFrame, _r: Received) -> None:
+            if message.seq == 1:
+                raise ZeroDivisionError("boom")
+            seen.append(message.seq)
+
+        b.subscribe(keys.TRACKER_FRAME, handler)
+        pub = a.publisher(keys.TRACKER_FRAME)
+        wait_until(lambda: pub._pub.matching_status.matching, 5, "a matching subscriber")
+        for k in range(3):
+            pub.put(frame(cell, k))
+        wait_until(lambda: (b.poll(0.01), len(seen) == 2)[1], 10, "frames after the failure")
+        assert seen == [0, 2] and b.rejected == {"handler_error": 1}
+        assert "ZeroDivisionError: boom" in (b.last_rejection or "")
