@@ -6,6 +6,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Literal
 
+import numpy as np
 from pydantic import Field
 
 from schemas import keys
@@ -20,7 +21,7 @@ from services.runtime.settings import ServiceSettings, settings_config
 
 class PredictorSettings(ServiceSettings):
     model_config = settings_config("predictor")
-    model: Literal["cv", "none"] = "cv"
+    model: Literal["egp", "basic", "holrd", "cv", "none"] = "egp"
     window_s: float = Field(default=2.0, gt=0, description="Sliding window, s (paper: 2.0 s = 68 frames).")
     horizon_frac: float = Field(default=0.15, ge=0, le=1, description="Horizon as a fraction of the window.")
     cv_samples: int = Field(default=5, ge=2, description="Samples in the constant-velocity fit.")
@@ -28,7 +29,9 @@ class PredictorSettings(ServiceSettings):
 
 def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
     horizon_s = settings.window_s * settings.horizon_frac
-    core = PredictorCore(make_model(settings.model, settings.cv_samples), settings.window_s, horizon_s)
+    core = PredictorCore(
+        lambda: make_model(settings.model, settings.cv_samples), settings.window_s, horizon_s
+    )
     out = CellPublishers(node, keys.PREDICTOR_HAND)
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
@@ -43,7 +46,7 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
         out[frame.cell].put(
             HandPrediction(
                 **header,
-                model=core.model.name,
+                model=core.model_name,
                 valid=p.valid,
                 mean=p.mean,
                 variance=p.variance,
@@ -58,8 +61,17 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
     return None
 
 
+def warm_up(settings: PredictorSettings) -> None:
+    """Compile and exercise the model once before the service goes live (numba JIT, caches)."""
+    t = np.arange(68) / 34.0
+    x = np.column_stack([np.sin(t), np.cos(t), t]) * 0.1
+    make_model(settings.model, settings.cv_samples).predict(
+        t, x, None, settings.window_s * settings.horizon_frac
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> None:
-    serve("predictor", PredictorSettings, build, argv)
+    serve("predictor", PredictorSettings, build, argv, prepare=warm_up)
 
 
 if __name__ == "__main__":

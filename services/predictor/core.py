@@ -3,13 +3,14 @@
 Plain values in (time, hand, optional tracker velocity), a ``Prediction`` out; no Zenoh. The
 window is kept in session time, so a dropped tracker frame leaves a gap in time instead of
 shifting the horizon. Baselines here: ``none`` (hold the last sample) and ``cv`` (constant
-velocity by least squares over the last few samples); the GP models plug into the same interface.
+velocity by least squares over the last few samples); the GP models (``gp/``) share the interface.
 """
 
 from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -87,29 +88,45 @@ class ConstantVelocityModel:
         )
 
 
+MODELS = ("egp", "basic", "holrd", "cv", "none")
+
+
 def make_model(name: str, cv_samples: int = 5) -> Model:
+    """A fresh model (each cell gets its own: GP models keep warm-start state)."""
     if name == "none":
         return HoldModel()
     if name == "cv":
         return ConstantVelocityModel(cv_samples)
-    raise ValueError(f"unknown predictor model {name!r}; known: none, cv")
+    if name in ("egp", "basic", "holrd"):
+        from services.predictor.gp import models
+
+        gp_models: dict[str, Callable[[], Model]] = {
+            "egp": models.EnhancedGP,
+            "basic": models.BasicGP,
+            "holrd": models.HodlrGP,
+        }
+        return gp_models[name]()
+    raise ValueError(f"unknown predictor model {name!r}; known: {', '.join(MODELS)}")
 
 
 @dataclass
 class _Track:
     key: tuple[str, int]
+    model: Model
     t: deque[float] = field(default_factory=deque)
     x: deque[Vec3] = field(default_factory=deque)
     v: deque[Vec3 | None] = field(default_factory=deque)
 
 
 class PredictorCore:
-    """One window per cell; the window restarts when a new trial (or session) begins."""
+    """One window and one model per cell; both restart when a new trial (or session) begins,
+    so a cell's predictions do not depend on what other cells or earlier trials did."""
 
-    def __init__(self, model: Model, window_s: float, horizon_s: float) -> None:
+    def __init__(self, model: Callable[[], Model], window_s: float, horizon_s: float) -> None:
         if window_s <= 0 or horizon_s < 0:
             raise ValueError(f"window {window_s} s and horizon {horizon_s} s must be positive")
-        self.model = model
+        self.new_model = model
+        self.model_name = model().name
         self.window_s = window_s
         self.horizon_s = horizon_s
         self._tracks: dict[str, _Track] = {}
@@ -119,7 +136,7 @@ class PredictorCore:
     ) -> Prediction:
         track = self._tracks.get(cell)
         if track is None or track.key != (session, trial):
-            track = self._tracks[cell] = _Track((session, trial))
+            track = self._tracks[cell] = _Track((session, trial), self.new_model())
         elif t <= track.t[-1]:
             raise InputError("out_of_order", f"stamp {t} not after {track.t[-1]} in cell {cell!r}")
         track.t.append(t)
@@ -134,7 +151,7 @@ class PredictorCore:
         positions = np.array(track.x)
         velocities = np.array(track.v) if all(v is not None for v in track.v) else None
         started = time.perf_counter()
-        prediction = self.model.predict(times, positions, velocities, self.horizon_s)
+        prediction = track.model.predict(times, positions, velocities, self.horizon_s)
         fit_ms = (time.perf_counter() - started) * 1e3
         return Prediction(
             prediction.valid, prediction.mean, prediction.variance, fit_ms, prediction.hyperparameters

@@ -113,7 +113,16 @@ class Node:
         self._declared.append(
             self.session.declare_queryable(keys.status_key(status_cell, service), self._reply_status)
         )
-        self._token = self.session.liveliness().declare_token(keys.liveliness(status_cell, service))
+        self._token: Any = None  # declared by announce(), once the subscriptions are in place
+
+    def announce(self) -> None:
+        """Declare the liveliness token: others may rely on this service from now on.
+
+        Called after the subscriptions are declared, which Zenoh delivers in order on the same
+        link, so a peer that sees the token can count on its messages being received.
+        """
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(keys.liveliness(self.cell, self.service))
 
     # -- publishing ---------------------------------------------------------------------------
 
@@ -190,6 +199,7 @@ class Node:
     def run(self, on_idle: Callable[[], None] | None = None, tick_s: float = 0.05) -> None:
         """Dispatch until SIGINT/SIGTERM; ``on_idle`` runs at least every ``tick_s``."""
         self.install_signal_handlers()
+        self.announce()
         while not self.stop_event.is_set():
             self.poll(tick_s)
             if on_idle is not None:
@@ -296,7 +306,8 @@ class Node:
             dict(self.rejected),
         )
         try:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
             for entity in self._declared:
                 entity.undeclare()
         finally:

@@ -38,9 +38,13 @@ def serve(
     settings_cls: type[S],
     build: Callable[[Node, S], Callable[[], None] | None],
     argv: Sequence[str] | None,
+    prepare: Callable[[S], None] | None = None,
 ) -> None:
-    """Parse settings, open the node, let ``build`` wire it, then dispatch until stopped."""
+    """Parse settings, ``prepare`` (before the service announces itself alive), open the node,
+    let ``build`` wire it, then dispatch until stopped."""
     settings = parse_settings(settings_cls, argv)
+    if prepare is not None:
+        prepare(settings)
     with Node(service, settings) as node:
         on_idle = build(node, settings)
         node.run(on_idle)

@@ -193,6 +193,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     def build(node: Node, settings: BridgeSettings) -> Callable[[], None] | None:
         bridge = Bridge(node, settings)
         node.install_signal_handlers()
+        node.announce()
         if settings.source == "udp":
             bridge.run_live(UdpJsonSource(settings.udp_listen, settings.live_session))
         else:

@@ -169,13 +169,16 @@ def test_a_killed_recorder_leaves_a_readable_recording(tmp_path: Path, endpoint:
     with processes(tmp_path) as procs:
         procs.start_pipeline(endpoint, recording, ("--flush-s", "0.2"))
         start_looping_bridge(procs, endpoint, session, speed=4)
-        wait_until(
-            lambda: recording.exists() and recording.stat().st_size > 30_000, 60, "a few flushed chunks"
-        )
+        frame_key = keys.TRACKER_FRAME.key("cell0")
+
+        def flushed_frames() -> int:
+            return sum(m.topic == frame_key for m in read_messages(recording)) if recording.exists() else 0
+
+        wait_until(lambda: flushed_frames() >= 150, 60, "150 frames in flushed chunks", interval=0.2)
         procs.procs["recorder"].kill()  # SIGKILL: no footer, no summary section
         procs.procs["recorder"].wait(10)
         size = recording.stat().st_size
     recorded = list(read_messages(recording))
-    frames = [decode(m.payload, TrackerFrame) for m in recorded if m.topic == keys.TRACKER_FRAME.key("cell0")]
-    assert len(frames) > 100, size
+    frames = [decode(m.payload, TrackerFrame) for m in recorded if m.topic == frame_key]
+    assert len(frames) >= 150, size
     assert [f.seq for f in frames] == list(range(len(frames)))  # nothing lost before the last chunk

@@ -21,7 +21,7 @@ SCENE = load_scene()
 
 
 def test_cv_extrapolates_a_straight_line_exactly() -> None:
-    core = PredictorCore(ConstantVelocityModel(5), window_s=2.0, horizon_s=0.3)
+    core = PredictorCore(lambda: ConstantVelocityModel(5), window_s=2.0, horizon_s=0.3)
     v = np.array([0.5, -0.2, 0.1])
     for k in range(10):
         t = k / 34
@@ -32,7 +32,7 @@ def test_cv_extrapolates_a_straight_line_exactly() -> None:
 
 
 def test_cv_handles_uneven_time_and_dropouts() -> None:
-    core = PredictorCore(ConstantVelocityModel(5), 2.0, 0.3)
+    core = PredictorCore(lambda: ConstantVelocityModel(5), 2.0, 0.3)
     times = [0.0, 0.03, 0.05, 0.2, 0.21, 0.5]  # a 0.3 s dropout included
     for t in times:
         p = core.step("c", "s", 0, t, (2.0 * t, 0.0, 0.0), None)
@@ -40,13 +40,13 @@ def test_cv_handles_uneven_time_and_dropouts() -> None:
 
 
 def test_first_sample_is_not_a_valid_cv_prediction() -> None:
-    core = PredictorCore(ConstantVelocityModel(5), 2.0, 0.3)
+    core = PredictorCore(lambda: ConstantVelocityModel(5), 2.0, 0.3)
     p = core.step("c", "s", 0, 0.0, (1.0, 2.0, 3.0), None)
     assert not p.valid and p.mean == (1.0, 2.0, 3.0)
 
 
 def test_window_restarts_on_a_new_trial_and_refuses_time_going_back() -> None:
-    core = PredictorCore(ConstantVelocityModel(3), 2.0, 0.3)
+    core = PredictorCore(lambda: ConstantVelocityModel(3), 2.0, 0.3)
     core.step("c", "s", 0, 0.0, (0.0, 0.0, 0.0), None)
     core.step("c", "s", 0, 0.1, (1.0, 0.0, 0.0), None)
     with pytest.raises(InputError, match="not after"):
@@ -56,7 +56,7 @@ def test_window_restarts_on_a_new_trial_and_refuses_time_going_back() -> None:
 
 
 def test_window_keeps_only_the_last_window_seconds() -> None:
-    core = PredictorCore(HoldModel(), 0.5, 0.1)
+    core = PredictorCore(HoldModel, 0.5, 0.1)
     for k in range(100):
         core.step("c", "s", 0, k / 34, (0.0, 0.0, 0.0), None)
     track = core._tracks["c"]
@@ -69,8 +69,8 @@ def test_hold_model_and_unknown_model() -> None:
         2,
         3,
     )
-    with pytest.raises(ValueError, match="unknown predictor model 'gp'"):
-        make_model("gp")
+    with pytest.raises(ValueError, match="unknown predictor model 'gp9'"):
+        make_model("gp9")
 
 
 points = st.tuples(*(st.floats(-1.5, 1.5, allow_nan=False) for _ in range(3)))

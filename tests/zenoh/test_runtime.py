@@ -124,7 +124,8 @@ def test_status_config_and_liveliness_are_served(router: str, cell: str) -> None
             lambda s: alive.append(f"{'PUT' if s.kind == zenoh.SampleKind.PUT else 'DELETE'} {s.key_expr}"),
             history=True,
         )
-        with node("predictor", cell, router):
+        with node("predictor", cell, router) as n:
+            n.announce()
             wait_until(lambda: alive == [f"PUT hri/{cell}/alive/predictor"], 5, "liveliness token")
             [reply] = list(observer.get(keys.status_key(cell, "predictor"), timeout=5))
             status = decode(reply.ok.payload.to_bytes(), ServiceStatus)

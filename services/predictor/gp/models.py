@@ -1,0 +1,303 @@
+"""The paper's GP predictors (§III–IV): ``basic``, ``holrd`` and ``egp``, behind the core's interface.
+
+All use the Matérn-3/2 kernel k(τ) = σ²(1 + √3|τ|/l)·exp(−√3|τ|/l) plus white noise σn², with
+hyperparameters θ = (σ, l, σn) refit on every tick by maximising the log marginal likelihood
+(eq. 5) within bounds, warm-started from the previous tick. Inputs are times relative to the
+newest sample, so uneven spacing and dropped frames are handled as they are.
+
+- ``basic``: one exact GP per axis on position, dense Cholesky, L-BFGS-B with the analytic
+  gradient; the prediction is the posterior at t + h (zero-mean prior, as in the paper).
+- ``holrd``: the same GP solved with george's HODLRSolver (Ambikasaran et al., the paper's [27]).
+- ``egp``: Algorithm 1 — per axis a GP on position and one on velocity (the tracker's velocity
+  when frames carry it, else finite differences); x̂(t+h) = x̂(t) + v̂·h, with x̂(t) the position
+  GP's posterior mean at t and v̂ the velocity GP's at t + h. The six GPs are exact Matérn-3/2
+  state-space models (``statespace.py``), fitted in one compiled batch.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+from scipy.optimize import minimize
+
+from schemas.messages import Vec3
+from services.predictor.core import Prediction
+from services.predictor.gp.statespace import fit_predict_batch
+
+MIN_SAMPLES = 4  # fewer points cannot pin three hyperparameters: hold the last sample
+
+
+@dataclass(frozen=True)
+class GPSettings:
+    """Initial hyperparameters (§IV: l = 0.5, σm = 0.003 read as the noise std, m) and their bounds."""
+
+    sigma: float = 0.1
+    length: float = 0.5
+    noise: float = 0.003
+    sigma_bounds: tuple[float, float] = (1e-4, 10.0)
+    length_bounds: tuple[float, float] = (0.02, 20.0)
+    noise_bounds: tuple[float, float] = (1e-4, 0.1)
+    max_iter: int = 30
+    gtol: float = 1e-3
+
+    def theta0(self) -> np.ndarray:
+        return np.log(np.array([self.sigma, self.length, self.noise]))
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.log(np.array([self.sigma_bounds[0], self.length_bounds[0], self.noise_bounds[0]]))
+        hi = np.log(np.array([self.sigma_bounds[1], self.length_bounds[1], self.noise_bounds[1]]))
+        return lo, hi
+
+
+def _vec(a: np.ndarray) -> Vec3:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _hold(x: np.ndarray) -> Prediction:
+    return Prediction(False, _vec(x[-1]), (0.0, 0.0, 0.0), 0.0)
+
+
+def _finite(*arrays: np.ndarray) -> bool:
+    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def velocities(t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray:
+    """The tracker's velocities if every sample has one, else finite differences on the times."""
+    if v is not None:
+        return v
+    return np.gradient(x, t, axis=0, edge_order=1)
+
+
+class EnhancedGP:
+    """``egp``: Algorithm 1 on six exact state-space GPs (x, y, z position and velocity)."""
+
+    name = "egp"
+
+    def __init__(self, settings: GPSettings | None = None) -> None:
+        self.settings = settings or GPSettings()
+        self.lo, self.hi = self.settings.bounds()
+        self.thetas = np.tile(self.settings.theta0(), (6, 1))
+        self.out = np.zeros((6, 6))
+
+    def reset(self) -> None:
+        self.thetas[:] = self.settings.theta0()
+
+    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
+        if len(t) < MIN_SAMPLES:
+            return _hold(x)
+        rel = t - t[-1]
+        ys = np.ascontiguousarray(np.vstack([x.T, velocities(t, x, v).T]))
+        previous = self.thetas.copy()
+        fit_predict_batch(
+            rel,
+            ys,
+            self.thetas,
+            self.lo,
+            self.hi,
+            horizon_s,
+            self.settings.max_iter,
+            self.settings.gtol,
+            self.out,
+        )
+        out = self.out
+        if not _finite(out, self.thetas):  # a degenerate window: restart from the priors next time
+            self.thetas[:] = previous if _finite(previous) else self.settings.theta0()
+            return _hold(x)
+        mean = out[0:3, 1] + out[3:6, 3] * horizon_s
+        var = np.maximum(out[0:3, 2], 0.0) + horizon_s**2 * np.maximum(out[3:6, 4], 0.0)
+        return Prediction(True, _vec(mean), _vec(var), 0.0, self._hyper())
+
+    def _hyper(self) -> dict[str, float]:
+        names = ("px", "py", "pz", "vx", "vy", "vz")
+        hyper: dict[str, float] = {}
+        for i, n in enumerate(names):
+            s, ell, noise = np.exp(self.thetas[i])
+            hyper[f"{n}_sigma"], hyper[f"{n}_length"], hyper[f"{n}_noise"] = (
+                float(s),
+                float(ell),
+                float(noise),
+            )
+            hyper[f"{n}_loglik"] = float(self.out[i, 0])
+        return hyper
+
+
+# -- dense exact GP (basic) --------------------------------------------------------------------
+
+
+def matern32(tau: np.ndarray, sigma: float, length: float) -> np.ndarray:
+    r = math.sqrt(3.0) * np.abs(tau) / length
+    return sigma**2 * (1.0 + r) * np.exp(-r)
+
+
+def dense_loglik_grad(theta: np.ndarray, t: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
+    """Log marginal likelihood (eq. 5) and its analytic gradient in θ = log(σ, l, σn)."""
+    sigma, length, noise = np.exp(theta)
+    tau = np.abs(t[:, None] - t[None, :])
+    r = math.sqrt(3.0) * tau / length
+    e = np.exp(-r)
+    k_f = sigma**2 * (1.0 + r) * e
+    k = k_f + noise**2 * np.eye(len(t))
+    factor = cho_factor(k, lower=True, check_finite=False)
+    alpha = cho_solve(factor, y, check_finite=False)
+    log_det = 2.0 * np.sum(np.log(np.diag(factor[0])))
+    ll = -0.5 * (y @ alpha) - 0.5 * log_det - 0.5 * len(t) * math.log(2.0 * math.pi)
+    k_inv = cho_solve(factor, np.eye(len(t)), check_finite=False)
+    w = np.outer(alpha, alpha) - k_inv
+    d_sigma = 2.0 * k_f  # dK/dlog σ
+    d_length = sigma**2 * r * r * e  # dK/dlog l
+    d_noise = 2.0 * noise**2 * np.eye(len(t))
+    grad = 0.5 * np.array([np.sum(w * d_sigma), np.sum(w * d_length), np.sum(w * d_noise)])
+    return float(ll), grad
+
+
+def dense_predict(theta: np.ndarray, t: np.ndarray, y: np.ndarray, t_star: float) -> tuple[float, float]:
+    """Posterior mean and variance of f at ``t_star``."""
+    sigma, length, noise = np.exp(theta)
+    k = matern32(t[:, None] - t[None, :], sigma, length) + noise**2 * np.eye(len(t))
+    k_star = matern32(t - t_star, sigma, length)
+    factor = cho_factor(k, lower=True, check_finite=False)
+    mean = float(k_star @ cho_solve(factor, y, check_finite=False))
+    var = float(sigma**2 - k_star @ cho_solve(factor, k_star, check_finite=False))
+    return mean, max(var, 0.0)
+
+
+class _PerAxisGP:
+    """Shared driver of ``basic`` and ``holrd``: per axis, refit θ from the last tick, then predict."""
+
+    name = "base"
+
+    def __init__(self, settings: GPSettings | None = None) -> None:
+        self.settings = settings or GPSettings()
+        lo, hi = self.settings.bounds()
+        self.scipy_bounds = list(zip(lo, hi, strict=True))
+        self.thetas = np.tile(self.settings.theta0(), (3, 1))
+        self.logliks = np.zeros(3)
+
+    def reset(self) -> None:
+        self.thetas[:] = self.settings.theta0()
+
+    def fit_axis(self, axis: int, t: np.ndarray, y: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def predict_axis(self, axis: int, t: np.ndarray, y: np.ndarray, t_star: float) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
+        if len(t) < MIN_SAMPLES:
+            return _hold(x)
+        rel = t - t[-1]
+        mean, var = np.zeros(3), np.zeros(3)
+        previous = self.thetas.copy()
+        try:
+            for axis in range(3):
+                self.fit_axis(axis, rel, x[:, axis])
+                mean[axis], var[axis] = self.predict_axis(axis, rel, x[:, axis], horizon_s)
+        except (np.linalg.LinAlgError, ValueError):
+            self.thetas[:] = previous
+            return _hold(x)
+        if not _finite(mean, var):
+            self.thetas[:] = previous
+            return _hold(x)
+        hyper = {}
+        for axis, n in enumerate("xyz"):
+            s, ell, noise = np.exp(self.thetas[axis])
+            hyper.update(
+                {
+                    f"{n}_sigma": float(s),
+                    f"{n}_length": float(ell),
+                    f"{n}_noise": float(noise),
+                    f"{n}_loglik": float(self.logliks[axis]),
+                }
+            )
+        return Prediction(True, _vec(mean), _vec(var), 0.0, hyper)
+
+
+class BasicGP(_PerAxisGP):
+    """``basic``: exact GP per axis, dense Cholesky, analytic gradient, L-BFGS-B."""
+
+    name = "basic"
+
+    def fit_axis(self, axis: int, t: np.ndarray, y: np.ndarray) -> None:
+        res = minimize(
+            lambda th: tuple(-v for v in dense_loglik_grad(th, t, y)),
+            self.thetas[axis],
+            jac=True,
+            method="L-BFGS-B",
+            bounds=self.scipy_bounds,
+            options={"maxiter": self.settings.max_iter},
+        )
+        self.thetas[axis] = res.x
+        self.logliks[axis] = -float(res.fun)
+
+    def predict_axis(self, axis: int, t: np.ndarray, y: np.ndarray, t_star: float) -> tuple[float, float]:
+        return dense_predict(self.thetas[axis], t, y, t_star)
+
+
+class HodlrGP(_PerAxisGP):
+    """``holrd``: george's GP with the HODLR direct solver (Ambikasaran et al. 2016)."""
+
+    name = "holrd"
+
+    def __init__(self, settings: GPSettings | None = None) -> None:
+        super().__init__(settings)
+        import george
+        from george import kernels
+
+        self._george = george
+        self._kernels = kernels
+
+    def _gp(self, theta: np.ndarray, t: np.ndarray) -> object:
+        sigma, length, noise = np.exp(theta)
+        kernel = sigma**2 * self._kernels.Matern32Kernel(metric=length**2)
+        gp = self._george.GP(
+            kernel, white_noise=2.0 * math.log(noise), fit_white_noise=True, solver=self._george.HODLRSolver
+        )
+        gp.compute(t)
+        return gp
+
+    def fit_axis(self, axis: int, t: np.ndarray, y: np.ndarray) -> None:
+        def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
+            gp = self._gp(theta, t)
+            ll = gp.log_likelihood(y, quiet=True)  # type: ignore[attr-defined]
+            # george's parameters: log σ², log l² (metric), log σn²: chain rule to log(σ, l, σn)
+            grad = gp.grad_log_likelihood(y, quiet=True)  # type: ignore[attr-defined]
+            names = gp.get_parameter_names()  # type: ignore[attr-defined]
+            g = dict(zip(names, grad, strict=True))
+            d = np.array(
+                [
+                    2.0 * g["kernel:k1:log_constant"],
+                    2.0 * g["kernel:k2:metric:log_M_0_0"],
+                    2.0 * g["white_noise:value"],
+                ]
+            )
+            if not np.isfinite(ll):
+                return 1e25, np.zeros(3)
+            return -float(ll), -d
+
+        res = minimize(
+            objective,
+            self.thetas[axis],
+            jac=True,
+            method="L-BFGS-B",
+            bounds=self.scipy_bounds,
+            options={"maxiter": self.settings.max_iter},
+        )
+        self.thetas[axis] = res.x
+        self.logliks[axis] = -float(res.fun)
+
+    def predict_axis(self, axis: int, t: np.ndarray, y: np.ndarray, t_star: float) -> tuple[float, float]:
+        gp = self._gp(self.thetas[axis], t)
+        mu, var = gp.predict(y, np.array([t_star]), return_var=True)  # type: ignore[attr-defined]
+        return float(mu[0]), float(max(var[0], 0.0))
+
+
+def timed(
+    model: object, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float
+) -> tuple[Prediction, float]:
+    started = time.perf_counter()
+    p = model.predict(t, x, v, horizon_s)  # type: ignore[attr-defined]
+    return p, (time.perf_counter() - started) * 1e3
