@@ -167,6 +167,51 @@ def bench_replay(
     typer.echo(write_json(run(session or default_session(), pacing, inflight, speed), json_out))
 
 
+@bench_app.command("gp")
+def bench_gp(
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
+    horizon_frac: Annotated[float, typer.Option(help="Horizon as a fraction of the window.")] = 0.15,
+) -> None:
+    """The paper's Table 1: time per update and log-likelihood per window, against scikit-learn."""
+    from services.bench import write_json
+    from services.predictor.bench_gp import bench, table
+
+    result = bench(horizon_frac=horizon_frac)
+    typer.echo(table(result))
+    write_json(result, json_out)
+
+
+@app.command("predict-eval")
+def predict_eval(
+    sessions: Annotated[list[Path], typer.Argument(help="Session files: MCAP or tracker CSV.")],
+    model: Annotated[list[str] | None, typer.Option("--model", help="Model (repeatable).")] = None,
+    window: Annotated[float, typer.Option(help="Window, s.")] = 2.0,
+    horizon: Annotated[
+        list[float] | None,
+        typer.Option("--horizon", help="Horizon as a fraction of the window (repeatable)."),
+    ] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the results here.")] = None,
+) -> None:
+    """The paper's Table 2: RMSE and MAPE at the horizon on recorded sessions."""
+    from services.bench import write_json
+    from services.predictor.core import DEFAULT_MODEL, MODELS
+    from services.predictor.evaluate import as_json, evaluate, load_trials
+
+    models = model or ["cgp", "egp", "cv", "none"]
+    unknown = [m for m in models if m not in MODELS]
+    if unknown:
+        raise typer.BadParameter(f"unknown model(s) {unknown}; known: {', '.join(MODELS)}")
+    results = evaluate(load_trials(sessions), models, window, horizon or [0.15])
+    typer.echo("| model | horizon | RMSE (m) | MAPE (%) | n | moving RMSE (m) | moving MAPE (%) |")
+    typer.echo("|---|---|---|---|---|---|---|")
+    for r in results:
+        typer.echo(
+            f"| {r.model} | {r.horizon_frac:.3f} ({r.horizon_s:.2f} s) | {r.rmse_m:.4f} | {r.mape_pct:.2f} | "
+            f"{r.n} | {r.rmse_moving_m:.4f} | {r.mape_moving_pct:.2f} |"
+        )
+    write_json(as_json(results, DEFAULT_MODEL), json_out)
+
+
 @app.command()
 def status(
     cell: Annotated[str, typer.Option(help="Cell to ask.")] = "cell0",

@@ -12,7 +12,7 @@ from pydantic import Field
 from schemas import keys
 from schemas.codec import DecodeError
 from schemas.messages import HandPrediction, TrackerFrame
-from services.predictor.core import InputError, PredictorCore, make_model
+from services.predictor.core import DEFAULT_MODEL, InputError, PredictorCore, make_model
 from services.runtime import Node, Received
 from services.runtime.lineage import lineage
 from services.runtime.service import CellPublishers, serve
@@ -21,7 +21,7 @@ from services.runtime.settings import ServiceSettings, settings_config
 
 class PredictorSettings(ServiceSettings):
     model_config = settings_config("predictor")
-    model: Literal["egp", "basic", "holrd", "cv", "none"] = "egp"
+    model: Literal["cgp", "egp", "egp-converged", "basic", "holrd", "cv", "none"] = DEFAULT_MODEL
     window_s: float = Field(default=2.0, gt=0, description="Sliding window, s (paper: 2.0 s = 68 frames).")
     horizon_frac: float = Field(default=0.15, ge=0, le=1, description="Horizon as a fraction of the window.")
     cv_samples: int = Field(default=5, ge=2, description="Samples in the constant-velocity fit.")

@@ -12,7 +12,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Final, Protocol
 
 import numpy as np
 
@@ -88,7 +88,8 @@ class ConstantVelocityModel:
         )
 
 
-MODELS = ("egp", "basic", "holrd", "cv", "none")
+MODELS = ("cgp", "egp", "egp-converged", "basic", "holrd", "cv", "none")
+DEFAULT_MODEL: Final = "cgp"
 
 
 def make_model(name: str, cv_samples: int = 5) -> Model:
@@ -97,11 +98,13 @@ def make_model(name: str, cv_samples: int = 5) -> Model:
         return HoldModel()
     if name == "cv":
         return ConstantVelocityModel(cv_samples)
-    if name in ("egp", "basic", "holrd"):
+    if name in MODELS:
         from services.predictor.gp import models
 
         gp_models: dict[str, Callable[[], Model]] = {
+            "cgp": models.CenteredGP,
             "egp": models.EnhancedGP,
+            "egp-converged": lambda: models.EnhancedGP(models.CONVERGED),  # the reference of the checks
             "basic": models.BasicGP,
             "holrd": models.HodlrGP,
         }

@@ -47,7 +47,9 @@ def test_fixed_hyperparameters_agree_with_sklearn(
     ref = sklearn_gp(t, y, sigma, length, noise)
     ll_ref = ref.log_marginal_likelihood_value_
     mean_ref, std_ref = ref.predict(np.array([[0.0], [0.3]]), return_std=True)
-    ll, mean_now, var_now, mean_h, var_h = filter_gp(t, y, np.log(sigma), np.log(length), np.log(noise), 0.3)
+    ll, mean_now, var_now, mean_h, var_h, _slope = filter_gp(
+        t, y, np.log(sigma), np.log(length), np.log(noise), 0.3
+    )
     assert ll == pytest.approx(ll_ref, rel=1e-6)
     assert mean_now == pytest.approx(mean_ref[0], rel=1e-6) and mean_h == pytest.approx(mean_ref[1], rel=1e-6)
     # sklearn's std includes the white noise; ours is of the latent f
@@ -63,7 +65,7 @@ def test_tiny_known_posterior() -> None:
     sigma, length, noise, h, y = 0.5, 0.4, 0.1, 0.3, 0.2
     r = np.sqrt(3) * h / length
     k_h = sigma**2 * (1 + r) * np.exp(-r)
-    _ll, _mn, _vn, mean_h, var_h = filter_gp(
+    _ll, _mn, _vn, mean_h, var_h, _slope = filter_gp(
         np.array([0.0]), np.array([y]), np.log(sigma), np.log(length), np.log(noise), h
     )
     assert mean_h == pytest.approx(k_h / (sigma**2 + noise**2) * y, rel=1e-12)

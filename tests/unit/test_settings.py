@@ -10,7 +10,7 @@ pytestmark = pytest.mark.unit
 
 
 def test_settings_come_from_toml_env_and_flags(monkeypatch: pytest.MonkeyPatch) -> None:
-    assert parse_settings(PredictorSettings, []).model == "egp"  # deploy/services/predictor.toml
+    assert parse_settings(PredictorSettings, []).model == "cgp"  # deploy/services/predictor.toml
     monkeypatch.setenv("HAPTICFLOW_PREDICTOR_MODEL", "none")
     assert parse_settings(PredictorSettings, []).model == "none"
     settings = parse_settings(PredictorSettings, ["--model", "cv", "--window-s", "1.5", "--cell", "c2"])

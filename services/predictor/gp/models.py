@@ -81,7 +81,7 @@ class EnhancedGP:
         self.settings = settings or GPSettings()
         self.lo, self.hi = self.settings.bounds()
         self.thetas = np.tile(self.settings.theta0(), (6, 1))
-        self.out = np.zeros((6, 6))
+        self.out = np.zeros((6, 7))
 
     def reset(self) -> None:
         self.thetas[:] = self.settings.theta0()
@@ -123,6 +123,62 @@ class EnhancedGP:
             )
             hyper[f"{n}_loglik"] = float(self.out[i, 0])
         return hyper
+
+
+class CenteredGP:
+    """``cgp`` (beyond the paper): per axis one exact Matérn-3/2 GP on the position *relative to
+    the newest sample*, extrapolated to t + h by its own state (position and derivative).
+
+    The paper's zero-mean problem is that the prior pulls long predictions toward the robot's
+    origin; centring the prior on the newest sample makes it pull toward "the hand stays", and the
+    GP's derivative state carries the motion. One GP per axis instead of EGP's two, and no noisy
+    finite-difference velocities: measured with ``hapticflow predict-eval`` it is the most accurate
+    model here (see the README).
+    """
+
+    name = "cgp"
+
+    def __init__(self, settings: GPSettings | None = None) -> None:
+        self.settings = settings or GPSettings()
+        self.lo, self.hi = self.settings.bounds()
+        self.thetas = np.tile(self.settings.theta0(), (3, 1))
+        self.out = np.zeros((3, 7))
+
+    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
+        if len(t) < MIN_SAMPLES:
+            return _hold(x)
+        ys = np.ascontiguousarray((x - x[-1]).T)
+        previous = self.thetas.copy()
+        fit_predict_batch(
+            t - t[-1],
+            ys,
+            self.thetas,
+            self.lo,
+            self.hi,
+            horizon_s,
+            self.settings.max_iter,
+            self.settings.gtol,
+            self.out,
+        )
+        if not _finite(self.out, self.thetas):
+            self.thetas[:] = previous if _finite(previous) else self.settings.theta0()
+            return _hold(x)
+        mean = x[-1] + self.out[:, 3]
+        hyper: dict[str, float] = {}
+        for i, n in enumerate("xyz"):
+            s, ell, noise = np.exp(self.thetas[i])
+            hyper.update(
+                {
+                    f"{n}_sigma": float(s),
+                    f"{n}_length": float(ell),
+                    f"{n}_noise": float(noise),
+                    f"{n}_loglik": float(self.out[i, 0]),
+                }
+            )
+        return Prediction(True, _vec(mean), _vec(np.maximum(self.out[:, 4], 0.0)), 0.0, hyper)
+
+
+CONVERGED = GPSettings(max_iter=500, gtol=1e-8)
 
 
 # -- dense exact GP (basic) --------------------------------------------------------------------

@@ -40,8 +40,9 @@ def _transition(lam: float, dt: float, sig2: float) -> tuple[float, float, float
 @numba.njit(cache=True)
 def filter_gp(
     t: np.ndarray, y: np.ndarray, log_sigma: float, log_ell: float, log_noise: float, horizon: float
-) -> tuple[float, float, float, float, float]:
-    """Log marginal likelihood, posterior mean/var of f at t[-1], and mean/var of f at t[-1] + horizon."""
+) -> tuple[float, float, float, float, float, float]:
+    """Log marginal likelihood, posterior mean/var of f at t[-1], mean/var of f at t[-1] + horizon,
+    and the posterior mean of f' at t[-1] (the state's second component)."""
     sig2 = math.exp(2.0 * log_sigma)
     lam = math.sqrt(3.0) / math.exp(log_ell)
     r = math.exp(2.0 * log_noise)
@@ -79,7 +80,7 @@ def filter_gp(
     b00 = a00 * p00 + a01 * p01
     b01 = a00 * p01 + a01 * p11
     var_h = b00 * a00 + b01 * a01 + q00
-    return ll, mean_now, var_now, mean_h, var_h
+    return ll, mean_now, var_now, mean_h, var_h, m1
 
 
 @numba.njit(cache=True)
@@ -172,15 +173,17 @@ def fit_predict_batch(
 ) -> None:
     """For each row of ``ys``: refit θ from ``thetas[i]`` (updated in place), then filter.
 
-    ``out[i]`` = (loglik, mean at t[-1], var at t[-1], mean at t[-1]+horizon, var there, evals).
+    ``out[i]`` = (loglik, mean at t[-1], var at t[-1], mean at t[-1]+horizon, var there, evals,
+    mean of the derivative at t[-1]).
     """
     for i in range(ys.shape[0]):
         th, _f, evals = maximise(t, ys[i], thetas[i], lo, hi, max_iter, gtol)
         thetas[i, :] = th
-        ll, mn, vn, mh, vh = filter_gp(t, ys[i], th[0], th[1], th[2], horizon)
+        ll, mn, vn, mh, vh, slope = filter_gp(t, ys[i], th[0], th[1], th[2], horizon)
         out[i, 0] = ll
         out[i, 1] = mn
         out[i, 2] = vn
         out[i, 3] = mh
         out[i, 4] = vh
         out[i, 5] = evals
+        out[i, 6] = slope

@@ -1,0 +1,133 @@
+"""``hapticflow predict-eval``: prediction error at the horizon on recorded sessions (paper Table 2).
+
+Each trial is replayed through the predictor core, frame by frame, exactly as the service runs
+it. Every valid prediction made at time t is compared with the recorded hand at t + h (linear
+interpolation between the two recorded samples around it; predictions whose target time lies
+past the trial's last sample are not scored). RMSE is per axis over all scored predictions, in m;
+MAPE is |error| / |actual| per axis, in %, over the axes whose |actual| ≥ 5 cm (robot-frame
+coordinates near zero would make it meaningless). ``moving`` repeats both over the frames where
+the hand moves faster than 0.1 m/s, the part of a trial the prediction is for.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from services.predictor.core import PredictorCore, make_model
+from services.tracker_bridge.importer import read_tracker_csv
+from services.tracker_bridge.sessions import load_session
+
+MAPE_MIN_M = 0.05
+MOVING_M_S = 0.1
+
+
+@dataclass(frozen=True)
+class Trial:
+    name: str
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class Result:
+    model: str
+    window_s: float
+    horizon_frac: float
+    horizon_s: float
+    rmse_m: float
+    mape_pct: float
+    n: int
+    rmse_moving_m: float
+    mape_moving_pct: float
+    n_moving: int
+
+
+def load_trials(paths: Iterable[Path]) -> list[Trial]:
+    """Trials of MCAP sessions or tracker CSV files (the import format)."""
+    trials: list[Trial] = []
+    for path in paths:
+        if path.suffix.lower() == ".csv":
+            records, _report = read_tracker_csv(path)
+            for i, rec in enumerate(records):
+                v = [s.hand_velocity for s in rec.samples]
+                trials.append(
+                    Trial(
+                        f"{path.name}#{i}",
+                        np.array([s.t for s in rec.samples]),
+                        np.array([s.hand for s in rec.samples]),
+                        np.array(v) if all(x is not None for x in v) else None,
+                    )
+                )
+            continue
+        session = load_session(path)
+        by_trial: dict[int, list] = {}
+        for f in session.frames:
+            by_trial.setdefault(f.trial, []).append(f)
+        for index, frames in sorted(by_trial.items()):
+            v = [f.hand_velocity for f in frames]
+            trials.append(
+                Trial(
+                    f"{path.name}#{index}",
+                    np.array([f.stamp for f in frames]),
+                    np.array([f.hand for f in frames]),
+                    np.array(v) if all(x is not None for x in v) else None,
+                )
+            )
+    return trials
+
+
+def _errors(
+    trial: Trial, model: str, window_s: float, horizon_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per scored prediction: error (n, 3), actual (n, 3), and whether the hand was moving."""
+    core = PredictorCore(lambda: make_model(model), window_s, horizon_s)
+    errs, actual, moving = [], [], []
+    speed = np.linalg.norm(np.gradient(trial.x, trial.t, axis=0), axis=1) if len(trial.t) > 1 else np.zeros(1)
+    for k in range(len(trial.t)):
+        vel = tuple(trial.v[k]) if trial.v is not None else None
+        p = core.step("eval", trial.name, 0, float(trial.t[k]), tuple(trial.x[k]), vel)
+        target = trial.t[k] + horizon_s
+        if not p.valid or target > trial.t[-1]:
+            continue
+        truth = np.array([np.interp(target, trial.t, trial.x[:, a]) for a in range(3)])
+        errs.append(np.array(p.mean) - truth)
+        actual.append(truth)
+        moving.append(speed[k] > MOVING_M_S)
+    return np.array(errs).reshape(-1, 3), np.array(actual).reshape(-1, 3), np.array(moving, dtype=bool)
+
+
+def _scores(err: np.ndarray, actual: np.ndarray) -> tuple[float, float]:
+    if len(err) == 0:
+        return float("nan"), float("nan")
+    rmse = float(np.sqrt(np.mean(err**2)))
+    mask = np.abs(actual) >= MAPE_MIN_M
+    mape = float(np.mean(np.abs(err[mask]) / np.abs(actual[mask])) * 100) if mask.any() else float("nan")
+    return rmse, mape
+
+
+def evaluate(
+    trials: Sequence[Trial], models: Sequence[str], window_s: float, horizon_fracs: Sequence[float]
+) -> list[Result]:
+    results = []
+    for model in models:
+        for frac in horizon_fracs:
+            horizon = window_s * frac
+            parts = [_errors(tr, model, window_s, horizon) for tr in trials]
+            err = np.vstack([p[0] for p in parts])
+            act = np.vstack([p[1] for p in parts])
+            mov = np.concatenate([p[2] for p in parts])
+            rmse, mape = _scores(err, act)
+            rmse_m, mape_m = _scores(err[mov], act[mov])
+            results.append(
+                Result(model, window_s, frac, horizon, rmse, mape, len(err), rmse_m, mape_m, int(mov.sum()))
+            )
+    return results
+
+
+def as_json(results: Sequence[Result], default_model: str) -> dict[str, object]:
+    return {"default_model": default_model, "results": [asdict(r) for r in results]}
