@@ -78,21 +78,26 @@ def sessions_check_reach(
         float | None, typer.Option(help="Sampling rate, Hz, where the file has no time base.")
     ] = None,
     limit: Annotated[int | None, typer.Option(help="Show at most this many problems.")] = None,
+    csv_out: Annotated[Path | None, typer.Option(help="Write the accepted samples as a tracker CSV.")] = None,
 ) -> None:
     """Read a real reach recording and print what was wrong with it, row by row."""
-    from services.tracker_bridge.importer import read_assembly, read_kinesis
+    from services.tracker_bridge.importer import read_assembly, read_kinesis, write_reach_csv
 
     try:
         if fmt == "kinesis":
-            _, rep = read_kinesis(path, rate)
+            trials, rep = read_kinesis(path, rate)
         elif fmt == "assembly":
-            _, rep = read_assembly(path, rate or 30.0)
+            trial, rep = read_assembly(path, rate or 30.0)
+            trials = [trial]
         else:
             raise typer.BadParameter(f"unknown format {fmt!r}; known: kinesis, assembly")
     except ValueError as err:
         typer.echo(f"refused: {err}", err=True)
         raise typer.Exit(2) from None
     typer.echo(rep.to_text(limit=limit))
+    if csv_out is not None:
+        write_reach_csv(trials, csv_out)
+        typer.echo(f"wrote {csv_out} (the recording's own frame and units converted to m)")
 
 
 @sessions_app.command("generate")

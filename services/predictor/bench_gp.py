@@ -9,7 +9,8 @@ kernel) fits the three position axes as the reference.
 
 Log-likelihood: the sum over the model's GPs of the value it reached, and, as ``loglik_gap``, the
 median shortfall against a fully converged optimiser (multi-start, tight tolerance) on the same
-windows (for ``egp`` over its six GPs, for the others over the three position GPs).
+windows (for ``egp`` over its six GPs, for ``cgp`` over its three GPs of the centred positions,
+for the others over the three position GPs).
 """
 
 from __future__ import annotations
@@ -149,6 +150,13 @@ def bench(
             k: sum(converged_loglik(win(k)[0] - win(k)[0][-1], win(k)[1][:, a]) for a in range(3))
             for k in sample
         }
+        best_centred = {
+            k: sum(
+                converged_loglik(win(k)[0] - win(k)[0][-1], win(k)[1][:, a] - win(k)[1][-1, a])
+                for a in range(3)
+            )
+            for k in sample
+        }
         best_vel = {
             k: sum(converged_loglik(win(k)[0] - win(k)[0][-1], win(k)[2][:, a]) for a in range(3))
             for k in sample
@@ -159,8 +167,8 @@ def bench(
             by_tick = dict(zip(ticks, logliks, strict=True))
             if name == "egp":
                 gaps = [best_pos[k] + best_vel[k] - by_tick[k] for k in sample]
-            elif name == "cgp":
-                gaps = [float("nan")]  # centred data: its own optimum, compared in the tests
+            elif name == "cgp":  # its GPs see the positions relative to the newest sample
+                gaps = [best_centred[k] - by_tick[k] for k in sample]
             else:
                 gaps = [best_pos[k] - by_tick[k] for k in sample]
             row = per_model[name]

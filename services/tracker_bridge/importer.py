@@ -390,6 +390,18 @@ def read_assembly(path: Path | str, rate_hz: float = 30.0, joint: int = 1) -> tu
     return ReachTrial(0, arr[:, 0] / rate_hz, arr[:, 1:4], arr[:, 4].astype(int)), report
 
 
+def write_reach_csv(trials: Sequence[ReachTrial], out: Path | str) -> Path:
+    """Accepted reach samples in the tracker CSV format (``t,hand_x,hand_y,hand_z,trial``)."""
+    out = Path(out)
+    with open(out, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["t", *HAND, "trial"])
+        for trial in trials:
+            for t, p in zip(trial.t, trial.xyz, strict=True):
+                writer.writerow([f"{t:.6f}", f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}", trial.trial])
+    return out
+
+
 def write_report(reports: Iterable[ImportReport], out: Path | str) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

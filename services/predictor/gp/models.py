@@ -42,10 +42,24 @@ class GPSettings:
     length_bounds: tuple[float, float] = (0.02, 20.0)
     noise_bounds: tuple[float, float] = (1e-4, 0.1)
     max_iter: int = 30
-    gtol: float = 1e-3
+    gtol: float = 2e-2  # gradient norm in log-parameter space: well under 0.05 nats from the optimum
+    restart_every: int = 8  # ticks between a GP's extra climb from a fresh start (0: never)
 
     def theta0(self) -> np.ndarray:
         return np.log(np.array([self.sigma, self.length, self.noise]))
+
+    def restarts(self) -> np.ndarray:
+        """Fresh starting points cycled through by the periodic restarts (log σ, log l, log σn)."""
+        return np.log(
+            np.array(
+                [
+                    [self.sigma, self.length, self.noise],
+                    [1.0, 2.0, 0.01],
+                    [0.01, 0.1, 0.001],
+                    [0.5, 5.0, 0.003],
+                ]
+            )
+        )
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo = np.log(np.array([self.sigma_bounds[0], self.length_bounds[0], self.noise_bounds[0]]))
@@ -82,6 +96,8 @@ class EnhancedGP:
         self.lo, self.hi = self.settings.bounds()
         self.thetas = np.tile(self.settings.theta0(), (6, 1))
         self.out = np.zeros((6, 7))
+        self.restarts = self.settings.restarts()
+        self.tick = 0
 
     def reset(self) -> None:
         self.thetas[:] = self.settings.theta0()
@@ -102,7 +118,11 @@ class EnhancedGP:
             self.settings.max_iter,
             self.settings.gtol,
             self.out,
+            self.restarts,
+            self.tick,
+            self.settings.restart_every,
         )
+        self.tick += 1
         out = self.out
         if not _finite(out, self.thetas):  # a degenerate window: restart from the priors next time
             self.thetas[:] = previous if _finite(previous) else self.settings.theta0()
@@ -143,6 +163,8 @@ class CenteredGP:
         self.lo, self.hi = self.settings.bounds()
         self.thetas = np.tile(self.settings.theta0(), (3, 1))
         self.out = np.zeros((3, 7))
+        self.restarts = self.settings.restarts()
+        self.tick = 0
 
     def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
         if len(t) < MIN_SAMPLES:
@@ -159,7 +181,11 @@ class CenteredGP:
             self.settings.max_iter,
             self.settings.gtol,
             self.out,
+            self.restarts,
+            self.tick,
+            self.settings.restart_every,
         )
+        self.tick += 1
         if not _finite(self.out, self.thetas):
             self.thetas[:] = previous if _finite(previous) else self.settings.theta0()
             return _hold(x)

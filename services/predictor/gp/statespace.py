@@ -6,7 +6,8 @@ For any (uneven) input times, filtering the observations y_k = f(t_k) + ε_k, ε
 the exact log marginal likelihood (eq. 5) as the sum of the innovations' log densities, and the
 exact posterior of f at the last input and at any later time — all a prediction needs — in O(n)
 instead of O(n³). This is the hot path: hyperparameters are refit every tick for many GPs, so
-the filter, its finite-difference gradient and a bounded BFGS run compiled, batched over GPs.
+the filter, its exact gradient (forward sensitivities through the recursion) and a bounded
+BFGS run compiled, batched over GPs.
 
 Parameters are θ = (log σ, log l, log σn); bounds are boxes on θ.
 """
@@ -89,17 +90,123 @@ def _loglik(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> float:
 
 
 @numba.njit(cache=True)
-def _grad(
-    t: np.ndarray, y: np.ndarray, th: np.ndarray, lo: np.ndarray, hi: np.ndarray, step: float
-) -> np.ndarray:
-    g = np.empty(3)
-    for i in range(3):
-        up = th.copy()
-        dn = th.copy()
-        up[i] = min(th[i] + step, hi[i])
-        dn[i] = max(th[i] - step, lo[i])
-        g[i] = (_loglik(t, y, up) - _loglik(t, y, dn)) / (up[i] - dn[i])
-    return g
+def _axat(
+    a00: float, a01: float, a10: float, a11: float, x00: float, x01: float, x11: float
+) -> tuple[float, float, float]:
+    """A X Aᵀ for a symmetric X, as (00, 01, 11)."""
+    u0 = a00 * x00 + a01 * x01
+    u1 = a00 * x01 + a01 * x11
+    w0 = a10 * x00 + a11 * x01
+    w1 = a10 * x01 + a11 * x11
+    return a00 * u0 + a01 * u1, a10 * u0 + a11 * u1, a10 * w0 + a11 * w1
+
+
+@numba.njit(cache=True)
+def _sym_dapa(
+    d00: float,
+    d01: float,
+    d10: float,
+    d11: float,
+    a00: float,
+    a01: float,
+    a10: float,
+    a11: float,
+    p00: float,
+    p01: float,
+    p11: float,
+) -> tuple[float, float, float]:
+    """dA P Aᵀ + A P dAᵀ for a symmetric P, as (00, 01, 11)."""
+    c00 = p00 * a00 + p01 * a01
+    c01 = p00 * a10 + p01 * a11
+    c10 = p01 * a00 + p11 * a01
+    c11 = p01 * a10 + p11 * a11
+    b00 = d00 * c00 + d01 * c10
+    b01 = d00 * c01 + d01 * c11
+    b10 = d10 * c00 + d11 * c10
+    b11 = d10 * c01 + d11 * c11
+    return 2.0 * b00, b01 + b10, 2.0 * b11
+
+
+@numba.njit(cache=True)
+def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np.ndarray]:
+    """Log marginal likelihood and its exact gradient in θ (forward sensitivities of the filter)."""
+    sig2 = math.exp(2.0 * th[0])
+    lam = math.sqrt(3.0) / math.exp(th[1])
+    r = math.exp(2.0 * th[2])
+    # d/dθ of the constants: sig2 (θ0), λ (θ1), r (θ2)
+    dsig2 = np.array([2.0 * sig2, 0.0, 0.0])
+    dlam = np.array([0.0, -lam, 0.0])
+    dr = np.array([0.0, 0.0, 2.0 * r])
+    pinf0, pinf1 = sig2, lam * lam * sig2
+    dpinf0 = dsig2.copy()
+    dpinf1 = np.array([lam * lam * dsig2[0], 2.0 * lam * dlam[1] * sig2, 0.0])
+    m0, m1 = 0.0, 0.0
+    p00, p01, p11 = pinf0, 0.0, pinf1
+    dm0 = np.zeros(3)
+    dm1 = np.zeros(3)
+    dp00 = dpinf0.copy()
+    dp01 = np.zeros(3)
+    dp11 = dpinf1.copy()
+    ll = 0.0
+    g = np.zeros(3)
+    for k in range(t.shape[0]):
+        if k > 0:
+            dt = t[k] - t[k - 1]
+            e = math.exp(-lam * dt)
+            a00 = e * (1.0 + lam * dt)
+            a01 = e * dt
+            a10 = -e * lam * lam * dt
+            a11 = e * (1.0 - lam * dt)
+            # dA/dλ
+            l00 = -lam * dt * dt * e
+            l01 = -dt * dt * e
+            l10 = e * lam * dt * (lam * dt - 2.0)
+            l11 = -dt * e * (2.0 - lam * dt)
+            q00, q01, q11 = _axat(a00, a01, a10, a11, pinf0, 0.0, pinf1)
+            q00, q01, q11 = pinf0 - q00, -q01, pinf1 - q11
+            n00, n01, n11 = _axat(a00, a01, a10, a11, p00, p01, p11)
+            for j in range(3):
+                dl = dlam[j]
+                d00, d01, d10, d11 = l00 * dl, l01 * dl, l10 * dl, l11 * dl
+                # dQ = dP∞ − (dA P∞ Aᵀ + A P∞ dAᵀ + A dP∞ Aᵀ)
+                s00, s01, s11 = _sym_dapa(d00, d01, d10, d11, a00, a01, a10, a11, pinf0, 0.0, pinf1)
+                u00, u01, u11 = _axat(a00, a01, a10, a11, dpinf0[j], 0.0, dpinf1[j])
+                dq00 = dpinf0[j] - s00 - u00
+                dq01 = -s01 - u01
+                dq11 = dpinf1[j] - s11 - u11
+                # dP' = dA P Aᵀ + A P dAᵀ + A dP Aᵀ + dQ
+                s00, s01, s11 = _sym_dapa(d00, d01, d10, d11, a00, a01, a10, a11, p00, p01, p11)
+                u00, u01, u11 = _axat(a00, a01, a10, a11, dp00[j], dp01[j], dp11[j])
+                new_dm0 = d00 * m0 + d01 * m1 + a00 * dm0[j] + a01 * dm1[j]
+                new_dm1 = d10 * m0 + d11 * m1 + a10 * dm0[j] + a11 * dm1[j]
+                dm0[j], dm1[j] = new_dm0, new_dm1
+                dp00[j] = s00 + u00 + dq00
+                dp01[j] = s01 + u01 + dq01
+                dp11[j] = s11 + u11 + dq11
+            m0, m1 = a00 * m0 + a01 * m1, a10 * m0 + a11 * m1
+            p00, p01, p11 = n00 + q00, n01 + q01, n11 + q11
+        s = p00 + r
+        v = y[k] - m0
+        ll -= 0.5 * (LOG_2PI + math.log(s) + v * v / s)
+        k0 = p00 / s
+        k1 = p01 / s
+        for j in range(3):
+            ds = dp00[j] + dr[j]
+            dv = -dm0[j]
+            g[j] -= 0.5 * (ds / s + 2.0 * v * dv / s - v * v * ds / (s * s))
+            dk0 = dp00[j] / s - p00 * ds / (s * s)
+            dk1 = dp01[j] / s - p01 * ds / (s * s)
+            dm0[j] += dk0 * v + k0 * dv
+            dm1[j] += dk1 * v + k1 * dv
+            dp00[j] -= 2.0 * k0 * dk0 * s + k0 * k0 * ds
+            dp01[j] -= (dk0 * k1 + k0 * dk1) * s + k0 * k1 * ds
+            dp11[j] -= 2.0 * k1 * dk1 * s + k1 * k1 * ds
+        m0 += k0 * v
+        m1 += k1 * v
+        p11 -= k1 * k1 * s
+        p01 -= k0 * k1 * s
+        p00 -= k0 * k0 * s
+    return ll, g
 
 
 @numba.njit(cache=True)
@@ -112,12 +219,15 @@ def maximise(
     max_iter: int,
     gtol: float,
 ) -> tuple[np.ndarray, float, int]:
-    """Bounded BFGS ascent on the log marginal likelihood from ``theta0`` (projected steps)."""
+    """Bounded BFGS ascent on the log marginal likelihood from ``theta0`` (projected steps).
+
+    Each trial point is evaluated with its gradient in one pass (a full step is accepted almost
+    always once the curvature estimate is good); ``evals`` counts those passes.
+    """
     th = np.minimum(np.maximum(theta0.copy(), lo), hi)
-    f = _loglik(t, y, th)
-    g = _grad(t, y, th, lo, hi, 1e-5)
+    f, g = loglik_grad(t, y, th)
     hinv = np.eye(3) * 0.1
-    evals = 7
+    evals = 1
     for _ in range(max_iter):
         # components pinned at a bound with the gradient pushing outward do not move
         free = np.ones(3)
@@ -133,9 +243,11 @@ def maximise(
             d = 0.1 * gf
         alpha = 1.0
         accepted = False
+        cand = th
+        fc, gc = f, g
         for _ls in range(20):
             cand = np.minimum(np.maximum(th + alpha * d, lo), hi)
-            fc = _loglik(t, y, cand)
+            fc, gc = loglik_grad(t, y, cand)
             evals += 1
             if fc >= f + 1e-4 * alpha * np.dot(gf, d) or fc > f + 1e-12:
                 accepted = True
@@ -143,8 +255,6 @@ def maximise(
             alpha *= 0.5
         if not accepted:
             break
-        gc = _grad(t, y, cand, lo, hi, 1e-5)
-        evals += 6
         s = cand - th
         yv = -(gc - g)  # ascent: BFGS on the negative log-likelihood
         sy = np.dot(s, yv)
@@ -170,14 +280,25 @@ def fit_predict_batch(
     max_iter: int,
     gtol: float,
     out: np.ndarray,
+    restarts: np.ndarray,
+    tick: int,
+    restart_every: int,
 ) -> None:
     """For each row of ``ys``: refit θ from ``thetas[i]`` (updated in place), then filter.
 
-    ``out[i]`` = (loglik, mean at t[-1], var at t[-1], mean at t[-1]+horizon, var there, evals,
-    mean of the derivative at t[-1]).
+    Warm starts track the optimum as the window slides but can sit in a poorer local optimum, so
+    every ``restart_every`` ticks each GP (staggered) also climbs from one of ``restarts`` and
+    keeps the better of the two. ``out[i]`` = (loglik, mean at t[-1], var at t[-1], mean at
+    t[-1]+horizon, var there, likelihood evaluations, mean of the derivative at t[-1]).
     """
     for i in range(ys.shape[0]):
-        th, _f, evals = maximise(t, ys[i], thetas[i], lo, hi, max_iter, gtol)
+        th, f, evals = maximise(t, ys[i], thetas[i], lo, hi, max_iter, gtol)
+        if restart_every > 0 and (tick + i) % restart_every == 0:
+            start = restarts[((tick + i) // restart_every) % restarts.shape[0]]
+            th2, f2, evals2 = maximise(t, ys[i], start, lo, hi, max_iter, gtol)
+            evals += evals2
+            if f2 > f:
+                th, f = th2, f2
         thetas[i, :] = th
         ll, mn, vn, mh, vh, slope = filter_gp(t, ys[i], th[0], th[1], th[2], horizon)
         out[i, 0] = ll
