@@ -12,7 +12,7 @@ from pydantic import Field
 from schemas import keys
 from schemas.codec import DecodeError
 from schemas.messages import HandPrediction, TrackerFrame
-from services.predictor.core import DEFAULT_MODEL, InputError, PredictorCore, make_model
+from services.predictor.core import DEFAULT_MODEL, InputError, PredictorCore, Sample, make_model
 from services.runtime import Node, Received
 from services.runtime.lineage import lineage
 from services.runtime.service import CellPublishers, serve
@@ -33,32 +33,39 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
         lambda: make_model(settings.model, settings.cv_samples), settings.window_s, horizon_s
     )
     out = CellPublishers(node, keys.PREDICTOR_HAND)
+    pending: list[tuple[TrackerFrame, Received]] = []
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
-        try:
-            p = core.step(
-                frame.cell, frame.session, frame.trial, frame.stamp, frame.hand, frame.hand_velocity
-            )
-        except InputError as err:
-            node.reject(received.key, DecodeError("out_of_order", str(err)))
+        pending.append((frame, received))
+
+    def predict_pending() -> None:
+        """Every frame that arrived since the last batch, all cells fitted together."""
+        if not pending:
             return
-        header = lineage(frame, received, out.next_seq(frame.cell))
-        out[frame.cell].put(
-            HandPrediction(
-                **header,
-                model=core.model_name,
-                valid=p.valid,
-                mean=p.mean,
-                variance=p.variance,
-                window_s=settings.window_s,
-                horizon_s=horizon_s,
-                fit_ms=p.fit_ms,
-                hyperparameters=p.hyperparameters,
+        batch = pending[:]
+        pending.clear()
+        samples = [Sample(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for f, _ in batch]
+        for (frame, received), p in zip(batch, core.step_batch(samples), strict=True):
+            if isinstance(p, InputError):
+                node.reject(received.key, DecodeError("out_of_order", str(p)))
+                continue
+            header = lineage(frame, received, out.next_seq(frame.cell))
+            out[frame.cell].put(
+                HandPrediction(
+                    **header,
+                    model=core.model_name,
+                    valid=p.valid,
+                    mean=p.mean,
+                    variance=p.variance,
+                    window_s=settings.window_s,
+                    horizon_s=horizon_s,
+                    fit_ms=p.fit_ms,
+                    hyperparameters=p.hyperparameters,
+                )
             )
-        )
 
     node.subscribe(keys.TRACKER_FRAME, on_frame)
-    return None
+    return predict_pending
 
 
 def warm_up(settings: PredictorSettings) -> None:

@@ -58,7 +58,8 @@ def _first_tick(t: np.ndarray, x: np.ndarray, window: int) -> int:
 def converged_loglik(t: np.ndarray, y: np.ndarray) -> float:
     lo, hi = GPSettings().bounds()
     return max(
-        maximise(t, y, np.log(np.array(s)), lo, hi, CONVERGED.max_iter, CONVERGED.gtol)[1] for s in STARTS
+        maximise(t, y, np.log(np.array(s)), np.eye(3) * 0.1, lo, hi, CONVERGED.max_iter, CONVERGED.gtol)[1]
+        for s in STARTS
     )
 
 

@@ -112,6 +112,18 @@ def make_model(name: str, cv_samples: int = 5) -> Model:
     raise ValueError(f"unknown predictor model {name!r}; known: {', '.join(MODELS)}")
 
 
+@dataclass(frozen=True)
+class Sample:
+    """One tracker frame as the predictor needs it."""
+
+    cell: str
+    session: str
+    trial: int
+    t: float
+    hand: Vec3
+    velocity: Vec3 | None
+
+
 @dataclass
 class _Track:
     key: tuple[str, int]
@@ -137,25 +149,66 @@ class PredictorCore:
     def step(
         self, cell: str, session: str, trial: int, t: float, hand: Vec3, velocity: Vec3 | None
     ) -> Prediction:
-        track = self._tracks.get(cell)
-        if track is None or track.key != (session, trial):
-            track = self._tracks[cell] = _Track((session, trial), self.new_model())
-        elif t <= track.t[-1]:
-            raise InputError("out_of_order", f"stamp {t} not after {track.t[-1]} in cell {cell!r}")
-        track.t.append(t)
-        track.x.append(hand)
-        track.v.append(velocity)
+        result = self.step_batch([Sample(cell, session, trial, t, hand, velocity)])[0]
+        if isinstance(result, InputError):
+            raise result
+        return result
+
+    def _window(self, s: Sample) -> tuple[_Track, np.ndarray, np.ndarray, np.ndarray | None]:
+        track = self._tracks.get(s.cell)
+        if track is None or track.key != (s.session, s.trial):
+            track = self._tracks[s.cell] = _Track((s.session, s.trial), self.new_model())
+        elif s.t <= track.t[-1]:
+            raise InputError("out_of_order", f"stamp {s.t} not after {track.t[-1]} in cell {s.cell!r}")
+        track.t.append(s.t)
+        track.x.append(s.hand)
+        track.v.append(s.velocity)
         # The window is (t - w, t]: at 34 Hz, w = 2.0 s holds the paper's 68 frames.
-        while track.t[0] <= t - self.window_s + 1e-9:
+        while track.t[0] <= s.t - self.window_s + 1e-9:
             track.t.popleft()
             track.x.popleft()
             track.v.popleft()
         times = np.fromiter(track.t, float, len(track.t))
-        positions = np.array(track.x)
         velocities = np.array(track.v) if all(v is not None for v in track.v) else None
-        started = time.perf_counter()
-        prediction = track.model.predict(times, positions, velocities, self.horizon_s)
-        fit_ms = (time.perf_counter() - started) * 1e3
-        return Prediction(
-            prediction.valid, prediction.mean, prediction.variance, fit_ms, prediction.hyperparameters
-        )
+        return track, times, np.array(track.x), velocities
+
+    def step_batch(self, samples: list[Sample]) -> list[Prediction | InputError]:
+        """Advance many cells at once; the GP fits run as one batch per round of distinct cells.
+
+        ``fit_ms`` of a batched prediction is the batch's time shared equally by its cells.
+        """
+        cells = [s.cell for s in samples]
+        if len(set(cells)) < len(cells):  # a cell twice: its frames must be fitted in order
+            first_again = next(i for i, c in enumerate(cells) if c in cells[:i])
+            return self.step_batch(samples[:first_again]) + self.step_batch(samples[first_again:])
+        from services.predictor.gp.models import GPJob, StateSpaceGP, run_jobs  # optional: numba
+
+        results: list[Prediction | InputError | None] = [None] * len(samples)
+        jobs: list[tuple[int, GPJob]] = []
+        for i, sample in enumerate(samples):
+            try:
+                track, times, positions, velocities = self._window(sample)
+            except InputError as err:
+                results[i] = err
+                continue
+            model = track.model
+            started = time.perf_counter()
+            if isinstance(model, StateSpaceGP):
+                job = model.job(times, positions, velocities, self.horizon_s)
+                if job is not None:
+                    jobs.append((i, job))
+                    continue
+                p = model.predict(times, positions, velocities, self.horizon_s)
+            else:
+                p = model.predict(times, positions, velocities, self.horizon_s)
+            results[i] = Prediction(
+                p.valid, p.mean, p.variance, (time.perf_counter() - started) * 1e3, p.hyperparameters
+            )
+        if jobs:
+            started = time.perf_counter()
+            outs = run_jobs([job for _, job in jobs])
+            finished = [job.model.finish(job, out) for (_, job), out in zip(jobs, outs, strict=True)]
+            share = (time.perf_counter() - started) * 1e3 / len(jobs)
+            for (i, _), p in zip(jobs, finished, strict=True):
+                results[i] = Prediction(p.valid, p.mean, p.variance, share, p.hyperparameters)
+        return [r for r in results if r is not None]

@@ -86,9 +86,9 @@ def test_likelihood_gradient_matches_finite_differences() -> None:
 def test_fit_reaches_the_converged_optimum() -> None:
     t, y = window()
     lo, hi = GPSettings().bounds()
-    _, f_quick, _ = maximise(t, y, GPSettings().theta0(), lo, hi, 30, 1e-3)
+    _, f_quick, _, _ = maximise(t, y, GPSettings().theta0(), np.eye(3) * 0.1, lo, hi, 30, 1e-3)
     best = max(
-        maximise(t, y, np.log(np.array(s0)), lo, hi, 500, 1e-8)[1]
+        maximise(t, y, np.log(np.array(s0)), np.eye(3) * 0.1, lo, hi, 500, 1e-8)[1]
         for s0 in ([0.1, 0.5, 0.003], [1.0, 2.0, 0.01], [0.01, 0.1, 0.001])
     )
     assert best - f_quick < 0.05
@@ -133,3 +133,31 @@ def test_each_cell_has_its_own_model_state() -> None:
         core.step("a", "s", 0, k / 34, (0.1 * k, 0.0, 0.0), None)
         core.step("b", "s", 0, k / 34, (0.0, 0.0, 0.0), None)
     assert core._tracks["a"].model is not core._tracks["b"].model
+
+
+def test_a_batch_of_cells_gives_what_each_cell_gives_alone() -> None:
+    from services.predictor.core import Sample
+
+    batched = PredictorCore(lambda: make_model("cgp"), 2.0, 0.3)
+    alone = {c: PredictorCore(lambda: make_model("cgp"), 2.0, 0.3) for c in ("a", "b")}
+    for k in range(80):
+        t = k / 34
+        samples = [
+            Sample("a", "s", 0, t, (0.3 * t, 0.1, 0.0), None),
+            Sample("b", "s", 0, t, (0.0, -0.2 * t, 0.5), None),
+        ]
+        together = batched.step_batch(samples)
+        for s, p in zip(samples, together, strict=True):
+            q = alone[s.cell].step(s.cell, s.session, s.trial, s.t, s.hand, s.velocity)
+            assert p.mean == pytest.approx(q.mean, abs=1e-12) and p.valid == q.valid  # type: ignore[union-attr]
+
+
+def test_two_frames_of_one_cell_in_a_batch_are_fitted_in_order() -> None:
+    from services.predictor.core import InputError, Sample
+
+    core = PredictorCore(lambda: make_model("cgp"), 2.0, 0.3)
+    out = core.step_batch(
+        [Sample("a", "s", 0, k / 34, (k * 0.01, 0.0, 0.0), None) for k in range(10)]
+        + [Sample("a", "s", 0, 0.0, (0.0, 0.0, 0.0), None)]
+    )
+    assert len(out) == 11 and isinstance(out[-1], InputError)

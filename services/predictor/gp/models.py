@@ -26,7 +26,7 @@ from scipy.optimize import minimize
 
 from schemas.messages import Vec3
 from services.predictor.core import Prediction
-from services.predictor.gp.statespace import fit_predict_batch
+from services.predictor.gp.statespace import fit_predict
 
 MIN_SAMPLES = 4  # fewer points cannot pin three hyperparameters: hold the last sample
 
@@ -86,66 +86,139 @@ def velocities(t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray
     return np.gradient(x, t, axis=0, edge_order=1)
 
 
-class EnhancedGP:
-    """``egp``: Algorithm 1 on six exact state-space GPs (x, y, z position and velocity)."""
+@dataclass
+class GPJob:
+    """One model's share of a batched fit: its GPs' data and what ``finish`` needs."""
 
-    name = "egp"
+    model: StateSpaceGP
+    t: np.ndarray  # input times relative to the newest sample
+    ys: np.ndarray  # (GPs, n) targets
+    x: np.ndarray  # the positions of the window
+    horizon: float
+    previous: np.ndarray  # θ before the fit, restored if the fit degenerates
+
+
+class StateSpaceGP:
+    """Models whose GPs are exact Matérn-3/2 state-space GPs; many fit together in ``run_jobs``."""
+
+    name = "statespace"
+    n_gps = 3
 
     def __init__(self, settings: GPSettings | None = None) -> None:
         self.settings = settings or GPSettings()
         self.lo, self.hi = self.settings.bounds()
-        self.thetas = np.tile(self.settings.theta0(), (6, 1))
-        self.out = np.zeros((6, 7))
         self.restarts = self.settings.restarts()
-        self.tick = 0
+        self.thetas = np.tile(self.settings.theta0(), (self.n_gps, 1))
+        self.hinvs = np.tile(np.eye(3) * 0.1, (self.n_gps, 1, 1))
+        self.ticks = np.arange(self.n_gps, dtype=np.int64)  # staggered restarts
 
-    def reset(self) -> None:
-        self.thetas[:] = self.settings.theta0()
+    def targets(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray:
+        raise NotImplementedError
 
-    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
+    def combine(self, job: GPJob, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def job(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> GPJob | None:
         if len(t) < MIN_SAMPLES:
-            return _hold(x)
-        rel = t - t[-1]
-        ys = np.ascontiguousarray(np.vstack([x.T, velocities(t, x, v).T]))
-        previous = self.thetas.copy()
-        fit_predict_batch(
-            rel,
-            ys,
-            self.thetas,
-            self.lo,
-            self.hi,
-            horizon_s,
-            self.settings.max_iter,
-            self.settings.gtol,
-            self.out,
-            self.restarts,
-            self.tick,
-            self.settings.restart_every,
-        )
-        self.tick += 1
-        out = self.out
-        if not _finite(out, self.thetas):  # a degenerate window: restart from the priors next time
-            self.thetas[:] = previous if _finite(previous) else self.settings.theta0()
-            return _hold(x)
-        mean = out[0:3, 1] + out[3:6, 3] * horizon_s
-        var = np.maximum(out[0:3, 2], 0.0) + horizon_s**2 * np.maximum(out[3:6, 4], 0.0)
-        return Prediction(True, _vec(mean), _vec(var), 0.0, self._hyper())
+            return None
+        return GPJob(self, t - t[-1], self.targets(t, x, v), x, horizon_s, self.thetas.copy())
 
-    def _hyper(self) -> dict[str, float]:
-        names = ("px", "py", "pz", "vx", "vy", "vz")
+    def finish(self, job: GPJob, out: np.ndarray) -> Prediction:
+        if not _finite(out, self.thetas):  # a degenerate window: back to the last good θ
+            self.thetas[:] = job.previous if _finite(job.previous) else self.settings.theta0()
+            self.hinvs[:] = np.eye(3) * 0.1
+            return _hold(job.x)
+        mean, var = self.combine(job, out)
+        return Prediction(True, _vec(mean), _vec(np.maximum(var, 0.0)), 0.0, self.hyperparameters(out))
+
+    def hyperparameters(self, out: np.ndarray) -> dict[str, float]:
         hyper: dict[str, float] = {}
-        for i, n in enumerate(names):
+        for i, n in enumerate(self.gp_names):
             s, ell, noise = np.exp(self.thetas[i])
-            hyper[f"{n}_sigma"], hyper[f"{n}_length"], hyper[f"{n}_noise"] = (
-                float(s),
-                float(ell),
-                float(noise),
+            hyper.update(
+                {
+                    f"{n}_sigma": float(s),
+                    f"{n}_length": float(ell),
+                    f"{n}_noise": float(noise),
+                    f"{n}_loglik": float(out[i, 0]),
+                }
             )
-            hyper[f"{n}_loglik"] = float(self.out[i, 0])
         return hyper
 
+    gp_names: tuple[str, ...] = ("x", "y", "z")
 
-class CenteredGP:
+    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
+        job = self.job(t, x, v, horizon_s)
+        if job is None:
+            return _hold(x)
+        [out] = run_jobs([job])
+        return self.finish(job, out)
+
+
+def run_jobs(jobs: list[GPJob]) -> list[np.ndarray]:
+    """Fit every GP of every job in one compiled call; state goes back to each model."""
+    if not jobs:
+        return []
+    settings = jobs[0].model.settings
+    t_parts, y_parts, lengths = [], [], []
+    for job in jobs:
+        for row in job.ys:
+            t_parts.append(job.t)
+            y_parts.append(row)
+            lengths.append(len(job.t))
+    offsets = np.zeros(len(lengths) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=offsets[1:])
+    thetas = np.vstack([job.model.thetas for job in jobs])
+    hinvs = np.concatenate([job.model.hinvs for job in jobs])
+    ticks = np.concatenate([job.model.ticks for job in jobs])
+    horizons = np.concatenate([np.full(job.model.n_gps, job.horizon) for job in jobs])
+    out = np.zeros((len(lengths), 7))
+    lo, hi = settings.bounds()
+    fit_predict(
+        np.concatenate(t_parts),
+        np.concatenate(y_parts),
+        offsets,
+        thetas,
+        hinvs,
+        ticks,
+        lo,
+        hi,
+        horizons,
+        settings.max_iter,
+        settings.gtol,
+        settings.restarts(),
+        settings.restart_every,
+        out,
+    )
+    results, row = [], 0
+    for job in jobs:
+        k = job.model.n_gps
+        job.model.thetas[:] = thetas[row : row + k]
+        job.model.hinvs[:] = hinvs[row : row + k]
+        job.model.ticks += 1
+        results.append(out[row : row + k])
+        row += k
+    return results
+
+
+class EnhancedGP(StateSpaceGP):
+    """``egp``: Algorithm 1 on six exact state-space GPs (x, y, z position and velocity)."""
+
+    name = "egp"
+    n_gps = 6
+    gp_names = ("px", "py", "pz", "vx", "vy", "vz")
+
+    def targets(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray:
+        return np.vstack([x.T, velocities(t, x, v).T])
+
+    def combine(self, job: GPJob, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = job.horizon
+        return out[0:3, 1] + out[3:6, 3] * h, np.maximum(out[0:3, 2], 0.0) + h**2 * np.maximum(
+            out[3:6, 4], 0.0
+        )
+
+
+class CenteredGP(StateSpaceGP):
     """``cgp`` (beyond the paper): per axis one exact Matérn-3/2 GP on the position *relative to
     the newest sample*, extrapolated to t + h by its own state (position and derivative).
 
@@ -153,55 +226,17 @@ class CenteredGP:
     origin; centring the prior on the newest sample makes it pull toward "the hand stays", and the
     GP's derivative state carries the motion. One GP per axis instead of EGP's two, and no noisy
     finite-difference velocities: measured with ``hapticflow predict-eval`` it is the most accurate
-    model here (see the README).
+    model on reaches here (see the README).
     """
 
     name = "cgp"
+    n_gps = 3
 
-    def __init__(self, settings: GPSettings | None = None) -> None:
-        self.settings = settings or GPSettings()
-        self.lo, self.hi = self.settings.bounds()
-        self.thetas = np.tile(self.settings.theta0(), (3, 1))
-        self.out = np.zeros((3, 7))
-        self.restarts = self.settings.restarts()
-        self.tick = 0
+    def targets(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray:
+        return (x - x[-1]).T
 
-    def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
-        if len(t) < MIN_SAMPLES:
-            return _hold(x)
-        ys = np.ascontiguousarray((x - x[-1]).T)
-        previous = self.thetas.copy()
-        fit_predict_batch(
-            t - t[-1],
-            ys,
-            self.thetas,
-            self.lo,
-            self.hi,
-            horizon_s,
-            self.settings.max_iter,
-            self.settings.gtol,
-            self.out,
-            self.restarts,
-            self.tick,
-            self.settings.restart_every,
-        )
-        self.tick += 1
-        if not _finite(self.out, self.thetas):
-            self.thetas[:] = previous if _finite(previous) else self.settings.theta0()
-            return _hold(x)
-        mean = x[-1] + self.out[:, 3]
-        hyper: dict[str, float] = {}
-        for i, n in enumerate("xyz"):
-            s, ell, noise = np.exp(self.thetas[i])
-            hyper.update(
-                {
-                    f"{n}_sigma": float(s),
-                    f"{n}_length": float(ell),
-                    f"{n}_noise": float(noise),
-                    f"{n}_loglik": float(self.out[i, 0]),
-                }
-            )
-        return Prediction(True, _vec(mean), _vec(np.maximum(self.out[:, 4], 0.0)), 0.0, hyper)
+    def combine(self, job: GPJob, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return job.x[-1] + out[:, 3], out[:, 4]
 
 
 CONVERGED = GPSettings(max_iter=500, gtol=1e-8)

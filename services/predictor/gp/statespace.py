@@ -214,19 +214,21 @@ def maximise(
     t: np.ndarray,
     y: np.ndarray,
     theta0: np.ndarray,
+    hinv0: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
     max_iter: int,
     gtol: float,
-) -> tuple[np.ndarray, float, int]:
+) -> tuple[np.ndarray, float, int, np.ndarray]:
     """Bounded BFGS ascent on the log marginal likelihood from ``theta0`` (projected steps).
 
-    Each trial point is evaluated with its gradient in one pass (a full step is accepted almost
-    always once the curvature estimate is good); ``evals`` counts those passes.
+    ``hinv0`` is the starting inverse-Hessian estimate: the previous tick's, so a warm start also
+    keeps its curvature. Each trial point is evaluated with its gradient in one pass; ``evals``
+    counts those passes. Returns θ, the log-likelihood, evals and the updated estimate.
     """
     th = np.minimum(np.maximum(theta0.copy(), lo), hi)
     f, g = loglik_grad(t, y, th)
-    hinv = np.eye(3) * 0.1
+    hinv = hinv0.copy()
     evals = 1
     for _ in range(max_iter):
         # components pinned at a bound with the gradient pushing outward do not move
@@ -266,41 +268,49 @@ def maximise(
         th, f, g = cand, fc, gc
         if improvement < 1e-9:
             break
-    return th, f, evals
+    return th, f, evals, hinv
 
 
 @numba.njit(cache=True)
-def fit_predict_batch(
-    t: np.ndarray,
-    ys: np.ndarray,
+def fit_predict(
+    t_flat: np.ndarray,
+    y_flat: np.ndarray,
+    offsets: np.ndarray,
     thetas: np.ndarray,
+    hinvs: np.ndarray,
+    ticks: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
-    horizon: float,
+    horizons: np.ndarray,
     max_iter: int,
     gtol: float,
-    out: np.ndarray,
     restarts: np.ndarray,
-    tick: int,
     restart_every: int,
+    out: np.ndarray,
 ) -> None:
-    """For each row of ``ys``: refit θ from ``thetas[i]`` (updated in place), then filter.
+    """Refit and predict any number of GPs in one call (GP i: samples offsets[i]:offsets[i+1]).
 
-    Warm starts track the optimum as the window slides but can sit in a poorer local optimum, so
-    every ``restart_every`` ticks each GP (staggered) also climbs from one of ``restarts`` and
-    keeps the better of the two. ``out[i]`` = (loglik, mean at t[-1], var at t[-1], mean at
-    t[-1]+horizon, var there, likelihood evaluations, mean of the derivative at t[-1]).
+    θ and the inverse-Hessian estimate of each GP are warm-started from ``thetas[i]`` and
+    ``hinvs[i]`` and updated in place. Warm starts track the optimum as the window slides but can
+    sit in a poorer local optimum, so every ``restart_every`` ticks each GP also climbs from one
+    of ``restarts`` and keeps the better result. ``out[i]`` = (loglik, mean at its last input,
+    var there, mean at last input + horizons[i], var there, evaluations, derivative mean at its
+    last input).
     """
-    for i in range(ys.shape[0]):
-        th, f, evals = maximise(t, ys[i], thetas[i], lo, hi, max_iter, gtol)
-        if restart_every > 0 and (tick + i) % restart_every == 0:
-            start = restarts[((tick + i) // restart_every) % restarts.shape[0]]
-            th2, f2, evals2 = maximise(t, ys[i], start, lo, hi, max_iter, gtol)
+    fresh = np.eye(3) * 0.1
+    for i in range(offsets.shape[0] - 1):
+        t = t_flat[offsets[i] : offsets[i + 1]]
+        y = y_flat[offsets[i] : offsets[i + 1]]
+        th, f, evals, hinv = maximise(t, y, thetas[i], hinvs[i], lo, hi, max_iter, gtol)
+        if restart_every > 0 and ticks[i] % restart_every == 0:
+            start = restarts[(ticks[i] // restart_every) % restarts.shape[0]]
+            th2, f2, evals2, hinv2 = maximise(t, y, start, fresh, lo, hi, max_iter, gtol)
             evals += evals2
             if f2 > f:
-                th, f = th2, f2
+                th, f, hinv = th2, f2, hinv2
         thetas[i, :] = th
-        ll, mn, vn, mh, vh, slope = filter_gp(t, ys[i], th[0], th[1], th[2], horizon)
+        hinvs[i, :, :] = hinv
+        ll, mn, vn, mh, vh, slope = filter_gp(t, y, th[0], th[1], th[2], horizons[i])
         out[i, 0] = ll
         out[i, 1] = mn
         out[i, 2] = vn
