@@ -186,6 +186,19 @@ def bench_gp(
     write_json(result, json_out)
 
 
+@bench_app.command("cells")
+def bench_cells(
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
+    seconds: Annotated[float, typer.Option(help="Seconds per step of cells.")] = 6.0,
+    model: Annotated[str | None, typer.Option(help="Predictor model (default: the service's).")] = None,
+) -> None:
+    """How many cells one predictor process sustains at 34 Hz with p99 below one frame."""
+    from services.bench import write_json
+    from services.predictor.bench_cells import bench
+
+    typer.echo(write_json(bench(seconds, model), json_out))
+
+
 @app.command("predict-eval")
 def predict_eval(
     sessions: Annotated[list[Path], typer.Argument(help="Session files: MCAP or tracker CSV.")],

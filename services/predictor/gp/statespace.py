@@ -89,7 +89,7 @@ def _loglik(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> float:
     return filter_gp(t, y, th[0], th[1], th[2], 0.0)[0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def _axat(
     a00: float, a01: float, a10: float, a11: float, x00: float, x01: float, x11: float
 ) -> tuple[float, float, float]:
@@ -101,7 +101,7 @@ def _axat(
     return a00 * u0 + a01 * u1, a10 * u0 + a11 * u1, a10 * w0 + a11 * w1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def _sym_dapa(
     d00: float,
     d01: float,
@@ -127,7 +127,7 @@ def _sym_dapa(
     return 2.0 * b00, b01 + b10, 2.0 * b11
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np.ndarray]:
     """Log marginal likelihood and its exact gradient in θ (forward sensitivities of the filter)."""
     sig2 = math.exp(2.0 * th[0])
