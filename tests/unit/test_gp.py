@@ -161,3 +161,15 @@ def test_two_frames_of_one_cell_in_a_batch_are_fitted_in_order() -> None:
         + [Sample("a", "s", 0, 0.0, (0.0, 0.0, 0.0), None)]
     )
     assert len(out) == 11 and isinstance(out[-1], InputError)
+
+
+@pytest.mark.parametrize("theta", [(0.3, 0.5, 0.003), (1.0, 2.0, 0.01), (0.05, 0.1, 0.02)])
+def test_state_space_gradient_is_the_dense_gradient(theta: tuple[float, float, float]) -> None:
+    from services.predictor.gp.statespace import loglik_grad
+
+    t, y = window(uneven=True)
+    th = np.log(np.array(theta))
+    ll, grad = loglik_grad(t, y, th)
+    ll_dense, grad_dense = dense_loglik_grad(th, t, y)
+    assert ll == pytest.approx(ll_dense, rel=1e-9)
+    assert grad == pytest.approx(grad_dense, rel=1e-7, abs=1e-7)

@@ -129,7 +129,11 @@ def _sym_dapa(
 
 @numba.njit(cache=True, fastmath=True)
 def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np.ndarray]:
-    """Log marginal likelihood and its exact gradient in θ (forward sensitivities of the filter)."""
+    """Log marginal likelihood and its exact gradient in θ (forward sensitivities of the filter).
+
+    Only the l and σn sensitivities are propagated: scaling σ² and σn² together by c scales K by
+    c, so ∂/∂log σ + ∂/∂log σn = −n + yᵀK⁻¹y, and yᵀK⁻¹y is the sum of the innovations' v²/s.
+    """
     sig2 = math.exp(2.0 * th[0])
     lam = math.sqrt(3.0) / math.exp(th[1])
     r = math.exp(2.0 * th[2])
@@ -148,6 +152,7 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
     dp01 = np.zeros(3)
     dp11 = dpinf1.copy()
     ll = 0.0
+    quad = 0.0
     g = np.zeros(3)
     for k in range(t.shape[0]):
         if k > 0:
@@ -165,7 +170,7 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
             q00, q01, q11 = _axat(a00, a01, a10, a11, pinf0, 0.0, pinf1)
             q00, q01, q11 = pinf0 - q00, -q01, pinf1 - q11
             n00, n01, n11 = _axat(a00, a01, a10, a11, p00, p01, p11)
-            for j in range(3):
+            for j in range(1, 3):
                 dl = dlam[j]
                 d00, d01, d10, d11 = l00 * dl, l01 * dl, l10 * dl, l11 * dl
                 # dQ = dP∞ − (dA P∞ Aᵀ + A P∞ dAᵀ + A dP∞ Aᵀ)
@@ -188,9 +193,10 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
         s = p00 + r
         v = y[k] - m0
         ll -= 0.5 * (LOG_2PI + math.log(s) + v * v / s)
+        quad += v * v / s
         k0 = p00 / s
         k1 = p01 / s
-        for j in range(3):
+        for j in range(1, 3):
             ds = dp00[j] + dr[j]
             dv = -dm0[j]
             g[j] -= 0.5 * (ds / s + 2.0 * v * dv / s - v * v * ds / (s * s))
@@ -206,6 +212,7 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
         p11 -= k1 * k1 * s
         p01 -= k0 * k1 * s
         p00 -= k0 * k0 * s
+    g[0] = quad - t.shape[0] - g[2]
     return ll, g
 
 
