@@ -9,7 +9,6 @@ velocity by least squares over the last few samples); the GP models (``gp/``) sh
 from __future__ import annotations
 
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Final, Protocol
@@ -124,13 +123,58 @@ class Sample:
     velocity: Vec3 | None
 
 
-@dataclass
 class _Track:
-    key: tuple[str, int]
-    model: Model
-    t: deque[float] = field(default_factory=deque)
-    x: deque[Vec3] = field(default_factory=deque)
-    v: deque[Vec3 | None] = field(default_factory=deque)
+    """A cell's sliding window in preallocated arrays: appending and trimming copy nothing, and
+    the window handed to a model is a view (no per-frame list → array conversion)."""
+
+    def __init__(self, key: tuple[str, int], model: Model, capacity: int = 256) -> None:
+        self.key = key
+        self.model = model
+        self._t = np.empty(capacity)
+        self._x = np.empty((capacity, 3))
+        self._v = np.empty((capacity, 3))
+        self._has_v = np.zeros(capacity, dtype=bool)
+        self.head = self.tail = 0
+
+    @property
+    def t(self) -> np.ndarray:
+        return self._t[self.head : self.tail]
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._x[self.head : self.tail]
+
+    def velocities(self) -> np.ndarray | None:
+        window = slice(self.head, self.tail)
+        return self._v[window] if self._has_v[window].all() else None
+
+    def append(self, t: float, hand: Vec3, velocity: Vec3 | None) -> None:
+        if self.tail == len(self._t):  # full: move the window to the front, or grow
+            n = self.tail - self.head
+            if n > len(self._t) // 2:
+                self._grow()
+            for arr in (self._t, self._x, self._v, self._has_v):
+                arr[:n] = arr[self.head : self.tail]
+            self.head, self.tail = 0, n
+        i = self.tail
+        self._t[i] = t
+        self._x[i] = hand
+        self._has_v[i] = velocity is not None
+        if velocity is not None:
+            self._v[i] = velocity
+        self.tail += 1
+
+    def _grow(self) -> None:
+        size = 2 * len(self._t)
+        self._t = np.resize(self._t, size)
+        self._x = np.resize(self._x, (size, 3))
+        self._v = np.resize(self._v, (size, 3))
+        self._has_v = np.resize(self._has_v, size)
+
+    def trim(self, earliest_excluded: float) -> None:
+        """Drop samples at or before ``earliest_excluded``."""
+        while self.head < self.tail and self._t[self.head] <= earliest_excluded:
+            self.head += 1
 
 
 class PredictorCore:
@@ -160,17 +204,10 @@ class PredictorCore:
             track = self._tracks[s.cell] = _Track((s.session, s.trial), self.new_model())
         elif s.t <= track.t[-1]:
             raise InputError("out_of_order", f"stamp {s.t} not after {track.t[-1]} in cell {s.cell!r}")
-        track.t.append(s.t)
-        track.x.append(s.hand)
-        track.v.append(s.velocity)
+        track.append(s.t, s.hand, s.velocity)
         # The window is (t - w, t]: at 34 Hz, w = 2.0 s holds the paper's 68 frames.
-        while track.t[0] <= s.t - self.window_s + 1e-9:
-            track.t.popleft()
-            track.x.popleft()
-            track.v.popleft()
-        times = np.fromiter(track.t, float, len(track.t))
-        velocities = np.array(track.v) if all(v is not None for v in track.v) else None
-        return track, times, np.array(track.x), velocities
+        track.trim(s.t - self.window_s + 1e-9)
+        return track, track.t, track.x, track.velocities()
 
     def step_batch(self, samples: list[Sample]) -> list[Prediction | InputError]:
         """Advance many cells at once; the GP fits run as one batch per round of distinct cells.

@@ -132,18 +132,11 @@ class StateSpaceGP:
         return Prediction(True, _vec(mean), _vec(np.maximum(var, 0.0)), 0.0, self.hyperparameters(out))
 
     def hyperparameters(self, out: np.ndarray) -> dict[str, float]:
-        hyper: dict[str, float] = {}
-        for i, n in enumerate(self.gp_names):
-            s, ell, noise = np.exp(self.thetas[i])
-            hyper.update(
-                {
-                    f"{n}_sigma": float(s),
-                    f"{n}_length": float(ell),
-                    f"{n}_noise": float(noise),
-                    f"{n}_loglik": float(out[i, 0]),
-                }
-            )
-        return hyper
+        values = np.column_stack([np.exp(self.thetas), out[:, 0]]).ravel().tolist()
+        return dict(zip(self._hyper_keys(), values, strict=True))
+
+    def _hyper_keys(self) -> list[str]:
+        return [f"{n}_{q}" for n in self.gp_names for q in ("sigma", "length", "noise", "loglik")]
 
     gp_names: tuple[str, ...] = ("x", "y", "z")
 
