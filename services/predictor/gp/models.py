@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -293,6 +294,19 @@ class _PerAxisGP:
     def fit_axis(self, axis: int, t: np.ndarray, y: np.ndarray) -> None:
         raise NotImplementedError
 
+    def climb(self, axis: int, neg_loglik_grad: Callable[[np.ndarray], tuple[float, np.ndarray]]) -> None:
+        """L-BFGS-B (the paper's optimiser) from the previous tick's θ of this axis."""
+        res = minimize(
+            neg_loglik_grad,
+            self.thetas[axis],
+            jac=True,
+            method="L-BFGS-B",
+            bounds=self.scipy_bounds,
+            options={"maxiter": self.settings.max_iter},
+        )
+        self.thetas[axis] = res.x
+        self.logliks[axis] = -float(res.fun)
+
     def predict_axis(self, axis: int, t: np.ndarray, y: np.ndarray, t_star: float) -> tuple[float, float]:
         raise NotImplementedError
 
@@ -332,16 +346,11 @@ class BasicGP(_PerAxisGP):
     name = "basic"
 
     def fit_axis(self, axis: int, t: np.ndarray, y: np.ndarray) -> None:
-        res = minimize(
-            lambda th: tuple(-v for v in dense_loglik_grad(th, t, y)),
-            self.thetas[axis],
-            jac=True,
-            method="L-BFGS-B",
-            bounds=self.scipy_bounds,
-            options={"maxiter": self.settings.max_iter},
-        )
-        self.thetas[axis] = res.x
-        self.logliks[axis] = -float(res.fun)
+        def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
+            ll, grad = dense_loglik_grad(theta, t, y)
+            return -ll, -grad
+
+        self.climb(axis, objective)
 
     def predict_axis(self, axis: int, t: np.ndarray, y: np.ndarray, t_star: float) -> tuple[float, float]:
         return dense_predict(self.thetas[axis], t, y, t_star)
@@ -388,16 +397,7 @@ class HodlrGP(_PerAxisGP):
                 return 1e25, np.zeros(3)
             return -float(ll), -d
 
-        res = minimize(
-            objective,
-            self.thetas[axis],
-            jac=True,
-            method="L-BFGS-B",
-            bounds=self.scipy_bounds,
-            options={"maxiter": self.settings.max_iter},
-        )
-        self.thetas[axis] = res.x
-        self.logliks[axis] = -float(res.fun)
+        self.climb(axis, objective)
 
     def predict_axis(self, axis: int, t: np.ndarray, y: np.ndarray, t_star: float) -> tuple[float, float]:
         gp = self._gp(self.thetas[axis], t)
