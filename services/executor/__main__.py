@@ -11,11 +11,10 @@ from pydantic import Field
 
 from schemas import keys
 from schemas.codec import DecodeError
-from schemas.messages import ExecutorEvent, RobotState, TargetDecision
+from schemas.messages import TargetDecision
 from schemas.scene import DEFAULT_SCENE, load_scene
 from services.executor.core import KinematicExecutor
 from services.runtime import Node, Received
-from services.runtime.lineage import lineage
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
 
@@ -46,29 +45,25 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
             node.reject(received.key, DecodeError("out_of_order", str(err)))
             return
         for event in snap.events:
-            header = lineage(target, received, events.next_seq(target.cell))
-            events[target.cell].put(
-                ExecutorEvent(
-                    **header,
-                    event=event.kind,
-                    point_from=event.point_from,
-                    point_to=event.point_to,
-                    detail=event.detail,
-                )
+            events.answer(
+                target,
+                received,
+                event=event.kind,
+                point_from=event.point_from,
+                point_to=event.point_to,
+                detail=event.detail,
             )
-        header = lineage(target, received, states.next_seq(target.cell))
-        states[target.cell].put(
-            RobotState(
-                **header,
-                executor=robot.name,
-                tcp_position=snap.prop,
-                prop_position=snap.prop,
-                segment_from=snap.segment_from,
-                segment_to=snap.segment_to,
-                target=snap.target,
-                moving=snap.moving,
-                human_distance_m=snap.human_distance_m,
-            )
+        states.answer(
+            target,
+            received,
+            executor=robot.name,
+            tcp_position=snap.prop,
+            prop_position=snap.prop,
+            segment_from=snap.segment_from,
+            segment_to=snap.segment_to,
+            target=snap.target,
+            moving=snap.moving,
+            human_distance_m=snap.human_distance_m,
         )
 
     node.subscribe(keys.SELECTOR_TARGET, on_target)

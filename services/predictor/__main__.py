@@ -11,10 +11,9 @@ from pydantic import Field
 
 from schemas import keys
 from schemas.codec import DecodeError
-from schemas.messages import HandPrediction, TrackerFrame
+from schemas.messages import TrackerFrame
 from services.predictor.core import DEFAULT_MODEL, InputError, PredictorCore, Sample, make_model
 from services.runtime import Node, Received
-from services.runtime.lineage import lineage
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
 
@@ -49,19 +48,17 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
             if isinstance(p, InputError):
                 node.reject(received.key, DecodeError("out_of_order", str(p)))
                 continue
-            header = lineage(frame, received, out.next_seq(frame.cell))
-            out[frame.cell].put(
-                HandPrediction(
-                    **header,
-                    model=core.model_name,
-                    valid=p.valid,
-                    mean=p.mean,
-                    variance=p.variance,
-                    window_s=settings.window_s,
-                    horizon_s=horizon_s,
-                    fit_ms=p.fit_ms,
-                    hyperparameters=p.hyperparameters,
-                )
+            out.answer(
+                frame,
+                received,
+                model=core.model_name,
+                valid=p.valid,
+                mean=p.mean,
+                variance=p.variance,
+                window_s=settings.window_s,
+                horizon_s=horizon_s,
+                fit_ms=p.fit_ms,
+                hyperparameters=p.hyperparameters,
             )
 
     node.subscribe(keys.TRACKER_FRAME, on_frame)

@@ -6,7 +6,9 @@ from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 from schemas.keys import Stream
-from services.runtime.node import Node, Publisher
+from schemas.messages import Message
+from services.runtime.lineage import lineage
+from services.runtime.node import Node, Publisher, Received
 from services.runtime.settings import ServiceSettings, parse_settings
 
 S = TypeVar("S", bound=ServiceSettings)
@@ -25,6 +27,11 @@ class CellPublishers:
         seq = self._seq.get(cell, 0)
         self._seq[cell] = seq + 1
         return seq
+
+    def answer(self, source: Message, received: Received, **fields: Any) -> None:
+        """Publish this stream's message for ``source``: its lineage header plus ``fields``."""
+        header = lineage(source, received, self.next_seq(source.cell))
+        self[source.cell].put(self._stream.model(**header, **fields))
 
     def __getitem__(self, cell: str) -> Publisher[Any]:
         pub = self._by_cell.get(cell)

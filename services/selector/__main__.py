@@ -8,10 +8,9 @@ from pathlib import Path
 from typing import Literal
 
 from schemas import keys
-from schemas.messages import TargetDecision, TrackerFrame
+from schemas.messages import TrackerFrame
 from schemas.scene import DEFAULT_SCENE, load_scene
 from services.runtime import Node, Received
-from services.runtime.lineage import lineage
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
 from services.selector.core import Inputs, get_strategy
@@ -33,16 +32,14 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
             Inputs(hand=frame.hand, gaze_origin=frame.head_position, gaze_direction=frame.gaze_direction),
             scene,
         )
-        header = lineage(frame, received, out.next_seq(frame.cell))
-        out[frame.cell].put(
-            TargetDecision(
-                **header,
-                strategy=settings.strategy,
-                point=decision.point,
-                kind=decision.kind,
-                rule=decision.rule,
-                hand_used=decision.hand_used,
-            )
+        out.answer(
+            frame,
+            received,
+            strategy=settings.strategy,
+            point=decision.point,
+            kind=decision.kind,
+            rule=decision.rule,
+            hand_used=decision.hand_used,
         )
 
     node.subscribe(keys.TRACKER_FRAME, on_frame)
