@@ -17,7 +17,6 @@ newest sample, so uneven spacing and dropped frames are handled as they are.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -403,11 +402,3 @@ class HodlrGP(_PerAxisGP):
         gp = self._gp(self.thetas[axis], t)
         mu, var = gp.predict(y, np.array([t_star]), return_var=True)  # type: ignore[attr-defined]
         return float(mu[0]), float(max(var[0], 0.0))
-
-
-def timed(
-    model: object, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float
-) -> tuple[Prediction, float]:
-    started = time.perf_counter()
-    p = model.predict(t, x, v, horizon_s)  # type: ignore[attr-defined]
-    return p, (time.perf_counter() - started) * 1e3
