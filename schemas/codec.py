@@ -53,43 +53,23 @@ def _preview(payload: bytes, limit: int = 32) -> str:
     return repr(head) + ("…" if len(payload) > limit else "") + f" ({len(payload)} bytes)"
 
 
-def _find_non_finite(value: Any, path: str = "") -> str | None:
-    if isinstance(value, float):
-        return None if math.isfinite(value) else path or "<root>"
-    if isinstance(value, dict):
-        for k, v in value.items():
-            found = _find_non_finite(v, f"{path}.{k}" if path else str(k))
-            if found:
-                return found
-    elif isinstance(value, list | tuple):
-        for i, v in enumerate(value):
-            found = _find_non_finite(v, f"{path}[{i}]")
-            if found:
-                return found
-    return None
-
-
-def _lookup(value: Any, path: str) -> Any:
-    current = value
-    for part in path.replace("[", ".").replace("]", "").split("."):
-        if not part:
-            continue
-        current = current[int(part)] if isinstance(current, list) else current[part]
-    return current
-
-
 def unpack(payload: bytes) -> dict[str, Any]:
-    """msgpack bytes → a plain field map, with the reasons ``undecodable``/``not_a_map``/``non_finite``."""
+    """msgpack bytes → a plain field map, with the reasons ``undecodable`` and ``not_a_map``."""
     try:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types
         raise DecodeError("undecodable", f"{type(exc).__name__} on payload {_preview(payload)}") from None
     if not isinstance(obj, dict):
         raise DecodeError("not_a_map", f"payload is a msgpack {type(obj).__name__}: {_preview(payload)}")
-    bad = _find_non_finite(obj)
-    if bad is not None:
-        raise DecodeError("non_finite", f"field {bad} = {_lookup(obj, bad)!r}")
     return obj
+
+
+def _path(loc: tuple[int | str, ...]) -> str:
+    """A pydantic error location as ``hand[1]`` / ``streams.tracker/frame.messages``."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "<root>"
 
 
 def decode(payload: bytes, model: type[M]) -> M:
@@ -98,8 +78,14 @@ def decode(payload: bytes, model: type[M]) -> M:
     try:
         return model.model_validate(fields)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "<root>"
+        errors = exc.errors()
+        # NaN and infinity are refused by the models (allow_inf_nan=False): name them apart
+        non_finite = next((e for e in errors if e["type"] == "finite_number"), None)
+        if non_finite is not None:
+            where = _path(non_finite["loc"])
+            raise DecodeError("non_finite", f"field {where} = {non_finite['input']!r}") from None
+        first = errors[0]
+        where = _path(first["loc"])
         got = repr(first.get("input"))[:80]
         detail = f"{model.__name__}.{where}: {first['msg']} (got {got}; {exc.error_count()} error(s))"
         raise DecodeError("schema", detail) from None

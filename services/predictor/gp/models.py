@@ -76,7 +76,8 @@ def _hold(x: np.ndarray) -> Prediction:
 
 
 def _finite(*arrays: np.ndarray) -> bool:
-    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+    """No NaN or infinity (a sum propagates both; one reduction per array on the hot path)."""
+    return all(math.isfinite(float(a.sum())) for a in arrays)
 
 
 def velocities(t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray:
