@@ -133,88 +133,90 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
 
     Only the l and σn sensitivities are propagated: scaling σ² and σn² together by c scales K by
     c, so ∂/∂log σ + ∂/∂log σn = −n + yᵀK⁻¹y, and yᵀK⁻¹y is the sum of the innovations' v²/s.
+    Written out in scalars (suffix 1: d/dlog l, suffix 2: d/dlog σn); the transition terms are
+    reused while the time step repeats.
     """
     sig2 = math.exp(2.0 * th[0])
     lam = math.sqrt(3.0) / math.exp(th[1])
     r = math.exp(2.0 * th[2])
-    # d/dθ of the constants: sig2 (θ0), λ (θ1), r (θ2)
-    dsig2 = np.array([2.0 * sig2, 0.0, 0.0])
-    dlam = np.array([0.0, -lam, 0.0])
-    dr = np.array([0.0, 0.0, 2.0 * r])
     pinf0, pinf1 = sig2, lam * lam * sig2
-    dpinf0 = dsig2.copy()
-    dpinf1 = np.array([lam * lam * dsig2[0], 2.0 * lam * dlam[1] * sig2, 0.0])
-    m0, m1 = 0.0, 0.0
+    dpinf1 = -2.0 * lam * lam * sig2  # d P∞[1,1] / dlog l (P∞[0,0] does not depend on l)
+    m0 = m1 = 0.0
     p00, p01, p11 = pinf0, 0.0, pinf1
-    dm0 = np.zeros(3)
-    dm1 = np.zeros(3)
-    dp00 = dpinf0.copy()
-    dp01 = np.zeros(3)
-    dp11 = dpinf1.copy()
-    ll = 0.0
-    quad = 0.0
-    g = np.zeros(3)
+    a1 = b1 = c1 = e1 = 0.0  # d(m0, m1, p00, p01)/dlog l
+    f1 = dpinf1  # d p11 / dlog l
+    a2 = b2 = c2 = e2 = f2 = 0.0  # the same for log σn
+    ll = quad = g1 = g2 = 0.0
+    prev_dt = -1.0
+    a00 = a01 = a10 = a11 = d00 = d01 = d10 = d11 = 0.0
+    q00 = q01 = q11 = dq00 = dq01 = dq11 = 0.0
     for k in range(t.shape[0]):
         if k > 0:
             dt = t[k] - t[k - 1]
-            e = math.exp(-lam * dt)
-            a00 = e * (1.0 + lam * dt)
-            a01 = e * dt
-            a10 = -e * lam * lam * dt
-            a11 = e * (1.0 - lam * dt)
-            # dA/dλ
-            l00 = -lam * dt * dt * e
-            l01 = -dt * dt * e
-            l10 = e * lam * dt * (lam * dt - 2.0)
-            l11 = -dt * e * (2.0 - lam * dt)
-            q00, q01, q11 = _axat(a00, a01, a10, a11, pinf0, 0.0, pinf1)
-            q00, q01, q11 = pinf0 - q00, -q01, pinf1 - q11
-            n00, n01, n11 = _axat(a00, a01, a10, a11, p00, p01, p11)
-            # l (j = 1) moves A and Q; σn (j = 2) moves neither, so its terms are A·d·Aᵀ alone
-            d00, d01, d10, d11 = l00 * dlam[1], l01 * dlam[1], l10 * dlam[1], l11 * dlam[1]
-            # dQ = dP∞ − (dA P∞ Aᵀ + A P∞ dAᵀ + A dP∞ Aᵀ)
-            s00, s01, s11 = _sym_dapa(d00, d01, d10, d11, a00, a01, a10, a11, pinf0, 0.0, pinf1)
-            u00, u01, u11 = _axat(a00, a01, a10, a11, dpinf0[1], 0.0, dpinf1[1])
-            dq00 = dpinf0[1] - s00 - u00
-            dq01 = -s01 - u01
-            dq11 = dpinf1[1] - s11 - u11
-            # dP' = dA P Aᵀ + A P dAᵀ + A dP Aᵀ + dQ
+            if dt != prev_dt:
+                prev_dt = dt
+                e = math.exp(-lam * dt)
+                a00 = e * (1.0 + lam * dt)
+                a01 = e * dt
+                a10 = -e * lam * lam * dt
+                a11 = e * (1.0 - lam * dt)
+                # dA/dlog l = dA/dλ · (−λ)
+                d00 = lam * dt * dt * e * lam
+                d01 = dt * dt * e * lam
+                d10 = -e * lam * dt * (lam * dt - 2.0) * lam
+                d11 = dt * e * (2.0 - lam * dt) * lam
+                q00, q01, q11 = _axat(a00, a01, a10, a11, pinf0, 0.0, pinf1)
+                q00, q01, q11 = pinf0 - q00, -q01, pinf1 - q11
+                s00, s01, s11 = _sym_dapa(d00, d01, d10, d11, a00, a01, a10, a11, pinf0, 0.0, pinf1)
+                u00, u01, u11 = _axat(a00, a01, a10, a11, 0.0, 0.0, dpinf1)
+                dq00, dq01, dq11 = -s00 - u00, -s01 - u01, dpinf1 - s11 - u11
+            # sensitivities first (they need the pre-step m and P)
             s00, s01, s11 = _sym_dapa(d00, d01, d10, d11, a00, a01, a10, a11, p00, p01, p11)
-            u00, u01, u11 = _axat(a00, a01, a10, a11, dp00[1], dp01[1], dp11[1])
-            new_dm0 = d00 * m0 + d01 * m1 + a00 * dm0[1] + a01 * dm1[1]
-            new_dm1 = d10 * m0 + d11 * m1 + a10 * dm0[1] + a11 * dm1[1]
-            dm0[1], dm1[1] = new_dm0, new_dm1
-            dp00[1] = s00 + u00 + dq00
-            dp01[1] = s01 + u01 + dq01
-            dp11[1] = s11 + u11 + dq11
-            u00, u01, u11 = _axat(a00, a01, a10, a11, dp00[2], dp01[2], dp11[2])
-            dm0[2], dm1[2] = a00 * dm0[2] + a01 * dm1[2], a10 * dm0[2] + a11 * dm1[2]
-            dp00[2], dp01[2], dp11[2] = u00, u01, u11
+            u00, u01, u11 = _axat(a00, a01, a10, a11, c1, e1, f1)
+            a1, b1 = d00 * m0 + d01 * m1 + a00 * a1 + a01 * b1, d10 * m0 + d11 * m1 + a10 * a1 + a11 * b1
+            c1, e1, f1 = s00 + u00 + dq00, s01 + u01 + dq01, s11 + u11 + dq11
+            c2, e2, f2 = _axat(a00, a01, a10, a11, c2, e2, f2)
+            a2, b2 = a00 * a2 + a01 * b2, a10 * a2 + a11 * b2
+            n00, n01, n11 = _axat(a00, a01, a10, a11, p00, p01, p11)
             m0, m1 = a00 * m0 + a01 * m1, a10 * m0 + a11 * m1
             p00, p01, p11 = n00 + q00, n01 + q01, n11 + q11
         s = p00 + r
+        inv = 1.0 / s
         v = y[k] - m0
-        ll -= 0.5 * (LOG_2PI + math.log(s) + v * v / s)
-        quad += v * v / s
-        k0 = p00 / s
-        k1 = p01 / s
-        for j in range(1, 3):
-            ds = dp00[j] + dr[j]
-            dv = -dm0[j]
-            g[j] -= 0.5 * (ds / s + 2.0 * v * dv / s - v * v * ds / (s * s))
-            dk0 = dp00[j] / s - p00 * ds / (s * s)
-            dk1 = dp01[j] / s - p01 * ds / (s * s)
-            dm0[j] += dk0 * v + k0 * dv
-            dm1[j] += dk1 * v + k1 * dv
-            dp00[j] -= 2.0 * k0 * dk0 * s + k0 * k0 * ds
-            dp01[j] -= (dk0 * k1 + k0 * dk1) * s + k0 * k1 * ds
-            dp11[j] -= 2.0 * k1 * dk1 * s + k1 * k1 * ds
+        ll -= 0.5 * (LOG_2PI + math.log(s) + v * v * inv)
+        quad += v * v * inv
+        k0 = p00 * inv
+        k1 = p01 * inv
+        # log l
+        ds = c1
+        dv = -a1
+        g1 -= 0.5 * (ds * inv + 2.0 * v * dv * inv - v * v * ds * inv * inv)
+        dk0 = c1 * inv - p00 * ds * inv * inv
+        dk1 = e1 * inv - p01 * ds * inv * inv
+        a1 += dk0 * v + k0 * dv
+        b1 += dk1 * v + k1 * dv
+        c1 -= 2.0 * k0 * dk0 * s + k0 * k0 * ds
+        e1 -= (dk0 * k1 + k0 * dk1) * s + k0 * k1 * ds
+        f1 -= 2.0 * k1 * dk1 * s + k1 * k1 * ds
+        # log σn
+        ds = c2 + 2.0 * r
+        dv = -a2
+        g2 -= 0.5 * (ds * inv + 2.0 * v * dv * inv - v * v * ds * inv * inv)
+        dk0 = c2 * inv - p00 * ds * inv * inv
+        dk1 = e2 * inv - p01 * ds * inv * inv
+        a2 += dk0 * v + k0 * dv
+        b2 += dk1 * v + k1 * dv
+        c2 -= 2.0 * k0 * dk0 * s + k0 * k0 * ds
+        e2 -= (dk0 * k1 + k0 * dk1) * s + k0 * k1 * ds
+        f2 -= 2.0 * k1 * dk1 * s + k1 * k1 * ds
         m0 += k0 * v
         m1 += k1 * v
         p11 -= k1 * k1 * s
         p01 -= k0 * k1 * s
         p00 -= k0 * k0 * s
-    g[0] = quad - t.shape[0] - g[2]
+    g = np.empty(3)
+    g[1], g[2] = g1, g2
+    g[0] = quad - t.shape[0] - g2
     return ll, g
 
 
