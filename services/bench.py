@@ -15,11 +15,11 @@ from typing import Any
 
 from schemas.codec import decode
 from schemas.keys import TRACKER_FRAME, parse_key
-from schemas.messages import Message
+from schemas.messages import Message, TrialInfo
 from services.recorder.latency import hop_latencies, summarise
 from services.runtime.recording import read_messages
 from services.stack import Stack, free_endpoint
-from services.tracker_bridge.sessions import SESSIONS_DIR
+from services.tracker_bridge.sessions import SESSIONS_DIR, load_session
 
 DONE = re.compile(r"done: (\d+) frames in ([\d.]+) s")
 
@@ -46,7 +46,14 @@ def bench_replay(
         )
         if bridge.wait(timeout_s) != 0:
             raise RuntimeError(f"the bridge failed:\n{stack.log('bridge')[-2000:]}")
-        time.sleep(0.5)  # let the last answers reach the recorder before it closes the file
+        # the recorder prints a trial's line once every stream has answered the trial's last frame
+        trials = sum(
+            isinstance(e.message, TrialInfo) and e.message.phase == "end"
+            for e in load_session(session).events
+        )
+        deadline = time.monotonic() + 30
+        while stack.log("recorder").count(" trial ") < trials and time.monotonic() < deadline:
+            time.sleep(0.05)
         stack.stop("recorder")
         done = DONE.search(stack.log("bridge"))
         if done is None:

@@ -66,7 +66,7 @@ class CellPlayer:
                 )
             )
 
-    def run_step(self, cells: int, seconds: float, first_tick: int) -> dict[str, float]:
+    def run_step(self, cells: int, seconds: float, first_tick: int) -> dict[str, Any]:
         self.latencies.clear()
         self.answered = 0
         ticks = int(seconds / FRAME_S)
@@ -96,7 +96,7 @@ class CellPlayer:
 
 def bench(seconds: float = 6.0, model: str | None = None) -> dict[str, Any]:
     motion = np.vstack([np.array([f.hand for f in load_session(p).frames]) for p in bundled_sessions()])
-    steps: list[dict[str, float]] = []
+    steps: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="hapticflow-cells-") as tmp, Stack(Path(tmp)) as stack:
         endpoint = free_endpoint()
         stack.start("router", "router", "--listen", endpoint)
@@ -115,7 +115,7 @@ def bench(seconds: float = 6.0, model: str | None = None) -> dict[str, Any]:
             for cells in STEPS:
                 result = player.run_step(cells, seconds, tick)
                 tick += int(seconds / FRAME_S)
-                result["passed"] = float(
+                result["passed"] = bool(
                     result["answered"] == result["frames"] and result["p99_ms"] < BUDGET_MS
                 )
                 steps.append(result)

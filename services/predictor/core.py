@@ -230,14 +230,15 @@ class PredictorCore:
                 continue
             model = track.model
             started = time.perf_counter()
-            if isinstance(model, StateSpaceGP):
-                job = model.job(times, positions, velocities, self.horizon_s)
-                if job is not None:
-                    jobs.append((i, job))
-                    continue
-                p = model.predict(times, positions, velocities, self.horizon_s)
-            else:
-                p = model.predict(times, positions, velocities, self.horizon_s)
+            job = (
+                model.job(times, positions, velocities, self.horizon_s)
+                if isinstance(model, StateSpaceGP)
+                else None
+            )
+            if job is not None:  # fitted below with the other cells
+                jobs.append((i, job))
+                continue
+            p = model.predict(times, positions, velocities, self.horizon_s)
             results[i] = Prediction(
                 p.valid, p.mean, p.variance, (time.perf_counter() - started) * 1e3, p.hyperparameters
             )

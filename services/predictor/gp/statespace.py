@@ -127,6 +127,40 @@ def _sym_dapa(
     return 2.0 * b00, b01 + b10, 2.0 * b11
 
 
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _update_sensitivity(
+    v: float,
+    s: float,
+    inv: float,
+    k0: float,
+    k1: float,
+    p00: float,
+    p01: float,
+    ds: float,
+    dm0: float,
+    dm1: float,
+    dp00: float,
+    dp01: float,
+    dp11: float,
+) -> tuple[float, float, float, float, float, float]:
+    """One parameter's share of a measurement update: d loglik and the new d(m0, m1, p00, p01, p11).
+
+    ``ds`` is that parameter's derivative of the innovation variance s = p00 + σn².
+    """
+    dv = -dm0
+    dll = -0.5 * (ds * inv + 2.0 * v * dv * inv - v * v * ds * inv * inv)
+    dk0 = dp00 * inv - p00 * ds * inv * inv
+    dk1 = dp01 * inv - p01 * ds * inv * inv
+    return (
+        dll,
+        dm0 + dk0 * v + k0 * dv,
+        dm1 + dk1 * v + k1 * dv,
+        dp00 - (2.0 * k0 * dk0 * s + k0 * k0 * ds),
+        dp01 - ((dk0 * k1 + k0 * dk1) * s + k0 * k1 * ds),
+        dp11 - (2.0 * k1 * dk1 * s + k1 * k1 * ds),
+    )
+
+
 @numba.njit(cache=True, fastmath=True)
 def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np.ndarray]:
     """Log marginal likelihood and its exact gradient in θ (forward sensitivities of the filter).
@@ -187,28 +221,12 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
         quad += v * v * inv
         k0 = p00 * inv
         k1 = p01 * inv
-        # log l
-        ds = c1
-        dv = -a1
-        g1 -= 0.5 * (ds * inv + 2.0 * v * dv * inv - v * v * ds * inv * inv)
-        dk0 = c1 * inv - p00 * ds * inv * inv
-        dk1 = e1 * inv - p01 * ds * inv * inv
-        a1 += dk0 * v + k0 * dv
-        b1 += dk1 * v + k1 * dv
-        c1 -= 2.0 * k0 * dk0 * s + k0 * k0 * ds
-        e1 -= (dk0 * k1 + k0 * dk1) * s + k0 * k1 * ds
-        f1 -= 2.0 * k1 * dk1 * s + k1 * k1 * ds
-        # log σn
-        ds = c2 + 2.0 * r
-        dv = -a2
-        g2 -= 0.5 * (ds * inv + 2.0 * v * dv * inv - v * v * ds * inv * inv)
-        dk0 = c2 * inv - p00 * ds * inv * inv
-        dk1 = e2 * inv - p01 * ds * inv * inv
-        a2 += dk0 * v + k0 * dv
-        b2 += dk1 * v + k1 * dv
-        c2 -= 2.0 * k0 * dk0 * s + k0 * k0 * ds
-        e2 -= (dk0 * k1 + k0 * dk1) * s + k0 * k1 * ds
-        f2 -= 2.0 * k1 * dk1 * s + k1 * k1 * ds
+        dll, a1, b1, c1, e1, f1 = _update_sensitivity(v, s, inv, k0, k1, p00, p01, c1, a1, b1, c1, e1, f1)
+        g1 += dll
+        dll, a2, b2, c2, e2, f2 = _update_sensitivity(
+            v, s, inv, k0, k1, p00, p01, c2 + 2.0 * r, a2, b2, c2, e2, f2
+        )
+        g2 += dll
         m0 += k0 * v
         m1 += k1 * v
         p11 -= k1 * k1 * s
