@@ -9,6 +9,7 @@ velocity by least squares over the last few samples); the GP models (``gp/``) sh
 from __future__ import annotations
 
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Final, Protocol
@@ -135,6 +136,7 @@ class _Track:
         self._v = np.empty((capacity, 3))
         self._has_v = np.zeros(capacity, dtype=bool)
         self.head = self.tail = 0
+        self._without_v = 0  # samples in the window that came without a tracker velocity
 
     @property
     def t(self) -> np.ndarray:
@@ -145,8 +147,7 @@ class _Track:
         return self._x[self.head : self.tail]
 
     def velocities(self) -> np.ndarray | None:
-        window = slice(self.head, self.tail)
-        return self._v[window] if self._has_v[window].all() else None
+        return self._v[self.head : self.tail] if self._without_v == 0 else None
 
     def append(self, t: float, hand: Vec3, velocity: Vec3 | None) -> None:
         if self.tail == len(self._t):  # full: move the window to the front, or grow
@@ -160,7 +161,9 @@ class _Track:
         self._t[i] = t
         self._x[i] = hand
         self._has_v[i] = velocity is not None
-        if velocity is not None:
+        if velocity is None:
+            self._without_v += 1
+        else:
             self._v[i] = velocity
         self.tail += 1
 
@@ -174,6 +177,8 @@ class _Track:
     def trim(self, earliest_excluded: float) -> None:
         """Drop samples at or before ``earliest_excluded``."""
         while self.head < self.tail and self._t[self.head] <= earliest_excluded:
+            if not self._has_v[self.head]:
+                self._without_v -= 1
             self.head += 1
 
 
@@ -198,16 +203,19 @@ class PredictorCore:
             raise result
         return result
 
-    def _window(self, s: Sample) -> tuple[_Track, np.ndarray, np.ndarray, np.ndarray | None]:
+    def _window(self, s: Sample) -> tuple[_Track, bool]:
+        """The cell's track with ``s`` appended and the window trimmed; True if it is new."""
+        key = (s.session, s.trial)
         track = self._tracks.get(s.cell)
-        if track is None or track.key != (s.session, s.trial):
-            track = self._tracks[s.cell] = _Track((s.session, s.trial), self.new_model())
+        fresh = track is None or track.key != key
+        if track is None or track.key != key:
+            track = self._tracks[s.cell] = _Track(key, self.new_model())
         elif s.t <= track.t[-1]:
             raise InputError("out_of_order", f"stamp {s.t} not after {track.t[-1]} in cell {s.cell!r}")
         track.append(s.t, s.hand, s.velocity)
         # The window is (t - w, t]: at 34 Hz, w = 2.0 s holds the paper's 68 frames.
         track.trim(s.t - self.window_s + 1e-9)
-        return track, track.t, track.x, track.velocities()
+        return track, fresh
 
     def step_batch(self, samples: list[Sample]) -> list[Prediction | InputError]:
         """Advance many cells at once; the GP fits run as one batch per round of distinct cells.
@@ -218,35 +226,30 @@ class PredictorCore:
         if len(set(cells)) < len(cells):  # a cell twice: its frames must be fitted in order
             first_again = next(i for i, c in enumerate(cells) if c in cells[:i])
             return self.step_batch(samples[:first_again]) + self.step_batch(samples[first_again:])
-        from services.predictor.gp.models import GPJob, StateSpaceGP, run_jobs  # optional: numba
+        from services.predictor.gp.models import GPJob, StateSpaceGP, fit_batch  # optional: numba
 
         results: list[Prediction | InputError | None] = [None] * len(samples)
         jobs: list[tuple[int, GPJob]] = []
         for i, sample in enumerate(samples):
             try:
-                track, times, positions, velocities = self._window(sample)
+                track, fresh = self._window(sample)
             except InputError as err:
                 results[i] = err
                 continue
             model = track.model
+            if isinstance(model, StateSpaceGP):
+                if fresh:  # restarts of cells that began together fall on different ticks
+                    model.stagger(zlib.crc32(sample.cell.encode()))
+                job = model.job(track.t, track.x, track.velocities(), self.horizon_s)
+                if job is not None:  # fitted below with the other cells
+                    jobs.append((i, job))
+                    continue
             started = time.perf_counter()
-            job = (
-                model.job(times, positions, velocities, self.horizon_s)
-                if isinstance(model, StateSpaceGP)
-                else None
-            )
-            if job is not None:  # fitted below with the other cells
-                jobs.append((i, job))
-                continue
-            p = model.predict(times, positions, velocities, self.horizon_s)
+            p = model.predict(track.t, track.x, track.velocities(), self.horizon_s)
             results[i] = Prediction(
                 p.valid, p.mean, p.variance, (time.perf_counter() - started) * 1e3, p.hyperparameters
             )
         if jobs:
-            started = time.perf_counter()
-            outs = run_jobs([job for _, job in jobs])
-            finished = [job.model.finish(job, out) for (_, job), out in zip(jobs, outs, strict=True)]
-            share = (time.perf_counter() - started) * 1e3 / len(jobs)
-            for (i, _), p in zip(jobs, finished, strict=True):
-                results[i] = Prediction(p.valid, p.mean, p.variance, share, p.hyperparameters)
+            for (i, _), p in zip(jobs, fit_batch([job for _, job in jobs]), strict=True):
+                results[i] = p
         return [r for r in results if r is not None]

@@ -135,21 +135,53 @@ def test_each_cell_has_its_own_model_state() -> None:
     assert core._tracks["a"].model is not core._tracks["b"].model
 
 
-def test_a_batch_of_cells_gives_what_each_cell_gives_alone() -> None:
+@pytest.mark.parametrize("name", ["cgp", "egp"])
+def test_a_batch_of_cells_gives_what_each_cell_gives_alone(name: str) -> None:
+    """Cells of different window lengths (one starts later) fitted in one batch get exactly what
+    each gets fitted alone: mean, variance and every hyperparameter."""
     from services.predictor.core import Sample
 
-    batched = PredictorCore(lambda: make_model("cgp"), 2.0, 0.3)
-    alone = {c: PredictorCore(lambda: make_model("cgp"), 2.0, 0.3) for c in ("a", "b")}
-    for k in range(80):
+    batched = PredictorCore(lambda: make_model(name), 2.0, 0.3)
+    alone = {c: PredictorCore(lambda: make_model(name), 2.0, 0.3) for c in ("a", "b", "c")}
+    for k in range(90):
         t = k / 34
         samples = [
             Sample("a", "s", 0, t, (0.3 * t, 0.1, 0.0), None),
-            Sample("b", "s", 0, t, (0.0, -0.2 * t, 0.5), None),
-        ]
+            Sample("b", "s", 0, t, (0.0, -0.2 * t, 0.5 + 0.1 * np.sin(3 * t)), None),
+        ] + ([Sample("c", "s", 0, t, (0.2 * np.cos(t), 0.0, 0.1 * t), None)] if k >= 30 else [])
         together = batched.step_batch(samples)
         for s, p in zip(samples, together, strict=True):
             q = alone[s.cell].step(s.cell, s.session, s.trial, s.t, s.hand, s.velocity)
-            assert p.mean == pytest.approx(q.mean, abs=1e-12) and p.valid == q.valid  # type: ignore[union-attr]
+            assert not isinstance(p, Exception)
+            assert p.valid == q.valid
+            assert p.mean == pytest.approx(q.mean, abs=1e-12)
+            assert p.variance == pytest.approx(q.variance, abs=1e-12)
+            assert p.hyperparameters == pytest.approx(q.hyperparameters, rel=1e-12)
+
+
+def test_mis_sized_batch_arguments_are_refused() -> None:
+    """The compiled batch does not check bounds itself: fit_predict refuses mis-sized inputs."""
+    from services.predictor.gp.statespace import fit_predict
+
+    t = np.arange(10) / 34.0
+    lo, hi = GPSettings().bounds()
+    offsets_t = np.array([0, 10])
+    offsets_y = np.array([0, 10, 20, 30])  # one window, three GPs
+    args = (np.tile(np.sin(t), 3), offsets_t, offsets_y, 3, np.zeros((3, 3)), np.tile(np.eye(3), (3, 1, 1)))
+    with pytest.raises(ValueError, match="horizons"):
+        fit_predict(
+            t,
+            *args,
+            np.zeros(1, np.int64),
+            lo,
+            hi,
+            np.full(3, 0.3),
+            30,
+            1e-2,
+            np.zeros((1, 3)),
+            8,
+            np.zeros((3, 7)),
+        )
 
 
 def test_two_frames_of_one_cell_in_a_batch_are_fitted_in_order() -> None:

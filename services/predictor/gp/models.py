@@ -17,6 +17,7 @@ newest sample, so uneven spacing and dropped frames are handled as they are.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -67,7 +68,7 @@ class GPSettings:
         return lo, hi
 
 
-def _vec(a: np.ndarray) -> Vec3:
+def _vec(a: np.ndarray | list[float]) -> Vec3:
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
@@ -89,21 +90,21 @@ def velocities(t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray
 
 @dataclass
 class GPJob:
-    """One model's share of a batched fit: its GPs' data and what ``finish`` needs."""
+    """One model's share of a batched fit: its GPs' data and what the prediction needs."""
 
     model: StateSpaceGP
-    t: np.ndarray  # input times relative to the newest sample
+    t: np.ndarray  # input times (the filter only sees their differences and the horizon)
     ys: np.ndarray  # (GPs, n) targets
-    x: np.ndarray  # the positions of the window
+    last: np.ndarray  # the newest hand position
     horizon: float
-    previous: np.ndarray  # θ before the fit, restored if the fit degenerates
 
 
 class StateSpaceGP:
-    """Models whose GPs are exact Matérn-3/2 state-space GPs; many fit together in ``run_jobs``."""
+    """Models whose GPs are exact Matérn-3/2 state-space GPs; many fit together in ``fit_batch``."""
 
     name = "statespace"
     n_gps = 3
+    gp_names: tuple[str, ...] = ("x", "y", "z")
 
     def __init__(self, settings: GPSettings | None = None) -> None:
         self.settings = settings or GPSettings()
@@ -111,88 +112,112 @@ class StateSpaceGP:
         self.restarts = self.settings.restarts()
         self.thetas = np.tile(self.settings.theta0(), (self.n_gps, 1))
         self.hinvs = np.tile(np.eye(3) * 0.1, (self.n_gps, 1, 1))
-        self.ticks = np.arange(self.n_gps, dtype=np.int64)  # staggered restarts
+        self.tick = 0  # fits so far; GP j restarts when (tick + j) % restart_every == 0
+        self.hyper_keys = [f"{n}_{q}" for n in self.gp_names for q in ("sigma", "length", "noise", "loglik")]
+
+    def stagger(self, phase: int) -> None:
+        """Shift this model's restart ticks by ``phase`` so that many cells started together do
+        not all restart on the same tick (a cell's own results do not depend on other cells)."""
+        self.tick += phase
 
     def targets(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray:
         raise NotImplementedError
 
-    def combine(self, job: GPJob, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @staticmethod
+    def combine(out: np.ndarray, last: np.ndarray, horizons: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and variance at the horizon for J jobs: ``out`` is (J, GPs, 7), ``last`` (J, 3)."""
         raise NotImplementedError
 
     def job(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> GPJob | None:
         if len(t) < MIN_SAMPLES:
             return None
-        return GPJob(self, t - t[-1], self.targets(t, x, v), x, horizon_s, self.thetas.copy())
-
-    def finish(self, job: GPJob, out: np.ndarray) -> Prediction:
-        if not _finite(out, self.thetas):  # a degenerate window: back to the last good θ
-            self.thetas[:] = job.previous if _finite(job.previous) else self.settings.theta0()
-            self.hinvs[:] = np.eye(3) * 0.1
-            return _hold(job.x)
-        mean, var = self.combine(job, out)
-        return Prediction(True, _vec(mean), _vec(np.maximum(var, 0.0)), 0.0, self.hyperparameters(out))
-
-    def hyperparameters(self, out: np.ndarray) -> dict[str, float]:
-        values = np.column_stack([np.exp(self.thetas), out[:, 0]]).ravel().tolist()
-        return dict(zip(self._hyper_keys(), values, strict=True))
-
-    def _hyper_keys(self) -> list[str]:
-        return [f"{n}_{q}" for n in self.gp_names for q in ("sigma", "length", "noise", "loglik")]
-
-    gp_names: tuple[str, ...] = ("x", "y", "z")
+        return GPJob(self, t, self.targets(t, x, v), x[-1], horizon_s)
 
     def predict(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None, horizon_s: float) -> Prediction:
         job = self.job(t, x, v, horizon_s)
         if job is None:
             return _hold(x)
-        [out] = run_jobs([job])
-        return self.finish(job, out)
+        return fit_batch([job])[0]
 
 
-def run_jobs(jobs: list[GPJob]) -> list[np.ndarray]:
-    """Fit every GP of every job in one compiled call; state goes back to each model."""
+def fit_batch(jobs: list[GPJob]) -> list[Prediction]:
+    """Refit every GP of every job in one compiled call and predict; state goes back to each model.
+
+    All jobs must come from models of one class and one ``GPSettings`` (a core's cells do). A job
+    whose fit degenerates (non-finite θ or prediction) gets the hold prediction, and its model
+    goes back to the θ it had before. ``fit_ms`` of each prediction is the batch's time shared
+    equally by its jobs. This runs for every cell on every tick: per-job Python is kept to a few
+    list operations, everything else is one array operation per batch.
+    """
     if not jobs:
         return []
-    settings = jobs[0].model.settings
-    t_parts, y_parts, lengths = [], [], []
+    started = time.perf_counter()
+    first = jobs[0].model
+    cls, settings, k = type(first), first.settings, first.n_gps
     for job in jobs:
-        for row in job.ys:
-            t_parts.append(job.t)
-            y_parts.append(row)
-            lengths.append(len(job.t))
-    offsets = np.zeros(len(lengths) + 1, dtype=np.int64)
-    np.cumsum(lengths, out=offsets[1:])
-    thetas = np.vstack([job.model.thetas for job in jobs])
+        if type(job.model) is not cls or not (
+            job.model.settings is settings or job.model.settings == settings
+        ):
+            raise ValueError("fit_batch needs jobs of one model class with one GPSettings")
+    n_jobs = len(jobs)
+    lengths = np.fromiter((len(job.t) for job in jobs), dtype=np.int64, count=n_jobs)
+    t_offsets = np.zeros(n_jobs + 1, dtype=np.int64)
+    np.cumsum(lengths, out=t_offsets[1:])
+    y_offsets = np.zeros(n_jobs * k + 1, dtype=np.int64)
+    np.cumsum(np.repeat(lengths, k), out=y_offsets[1:])
+    thetas = np.concatenate([job.model.thetas for job in jobs])  # (J·GPs, 3), a copy
     hinvs = np.concatenate([job.model.hinvs for job in jobs])
-    ticks = np.concatenate([job.model.ticks for job in jobs])
-    horizons = np.concatenate([np.full(job.model.n_gps, job.horizon) for job in jobs])
-    out = np.zeros((len(lengths), 7))
-    lo, hi = settings.bounds()
+    ticks = np.fromiter((job.model.tick for job in jobs), dtype=np.int64, count=n_jobs)
+    horizons = np.fromiter((job.horizon for job in jobs), dtype=float, count=n_jobs)
+    out = np.zeros((n_jobs * k, 7))
     fit_predict(
-        np.concatenate(t_parts),
-        np.concatenate(y_parts),
-        offsets,
+        np.concatenate([job.t for job in jobs]),
+        np.concatenate([job.ys.ravel() for job in jobs]),
+        t_offsets,
+        y_offsets,
+        k,
         thetas,
         hinvs,
         ticks,
-        lo,
-        hi,
+        first.lo,
+        first.hi,
         horizons,
         settings.max_iter,
         settings.gtol,
-        settings.restarts(),
+        first.restarts,
         settings.restart_every,
         out,
     )
-    results, row = [], 0
-    for job in jobs:
-        k = job.model.n_gps
-        job.model.thetas[:] = thetas[row : row + k]
-        job.model.hinvs[:] = hinvs[row : row + k]
-        job.model.ticks += 1
-        results.append(out[row : row + k])
-        row += k
-    return results
+    by_job = out.reshape(n_jobs, k, 7)
+    last = np.stack([job.last for job in jobs])
+    means, variances = cls.combine(by_job, last, horizons)
+    variances = np.maximum(variances, 0.0)
+    good = (
+        np.isfinite(means).all(axis=1)
+        & np.isfinite(variances).all(axis=1)
+        & np.isfinite(thetas).reshape(n_jobs, -1).all(axis=1)
+        & np.isfinite(by_job[:, :, 0]).all(axis=1)  # the log-likelihoods reached
+    ).tolist()
+    hyper = np.concatenate([np.exp(thetas), out[:, :1]], axis=1).reshape(n_jobs, 4 * k).tolist()
+    mean_rows, var_rows = means.tolist(), variances.tolist()
+    share = (time.perf_counter() - started) * 1e3 / n_jobs
+    predictions = []
+    for j, job in enumerate(jobs):
+        model = job.model
+        model.tick += 1
+        if good[j]:  # the model's state becomes its rows of this batch (views: nothing copied)
+            model.thetas = thetas[j * k : (j + 1) * k]
+            model.hinvs = hinvs[j * k : (j + 1) * k]
+            hyperparameters = dict(zip(model.hyper_keys, hyper[j], strict=True))
+            predictions.append(
+                Prediction(True, _vec(mean_rows[j]), _vec(var_rows[j]), share, hyperparameters)
+            )
+        else:  # a degenerate window: the model keeps the θ it had before (reset if that was bad)
+            if not _finite(model.thetas):
+                model.thetas = np.tile(settings.theta0(), (k, 1))
+            model.hinvs = np.tile(np.eye(3) * 0.1, (k, 1, 1))
+            predictions.append(Prediction(False, _vec(last[j]), (0.0, 0.0, 0.0), share))
+    return predictions
 
 
 class EnhancedGP(StateSpaceGP):
@@ -205,11 +230,12 @@ class EnhancedGP(StateSpaceGP):
     def targets(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray:
         return np.vstack([x.T, velocities(t, x, v).T])
 
-    def combine(self, job: GPJob, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        h = job.horizon
-        return out[0:3, 1] + out[3:6, 3] * h, np.maximum(out[0:3, 2], 0.0) + h**2 * np.maximum(
-            out[3:6, 4], 0.0
-        )
+    @staticmethod
+    def combine(out: np.ndarray, last: np.ndarray, horizons: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = horizons[:, None]
+        mean = out[:, 0:3, 1] + out[:, 3:6, 3] * h
+        var = np.maximum(out[:, 0:3, 2], 0.0) + h**2 * np.maximum(out[:, 3:6, 4], 0.0)
+        return mean, var
 
 
 class CenteredGP(StateSpaceGP):
@@ -229,8 +255,9 @@ class CenteredGP(StateSpaceGP):
     def targets(self, t: np.ndarray, x: np.ndarray, v: np.ndarray | None) -> np.ndarray:
         return (x - x[-1]).T
 
-    def combine(self, job: GPJob, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return job.x[-1] + out[:, 3], out[:, 4]
+    @staticmethod
+    def combine(out: np.ndarray, last: np.ndarray, horizons: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return last + out[:, :, 3], out[:, :, 4]
 
 
 CONVERGED = GPSettings(max_iter=500, gtol=1e-8)

@@ -161,14 +161,24 @@ def _update_sensitivity(
     )
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True)
 def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np.ndarray]:
-    """Log marginal likelihood and its exact gradient in θ (forward sensitivities of the filter).
+    """Log marginal likelihood and its exact gradient in θ (see ``loglik_grad_into``)."""
+    g = np.empty(3)
+    return loglik_grad_into(t, y, th, g), g
+
+
+@numba.njit(cache=True, fastmath=True)
+def loglik_grad_into(t: np.ndarray, y: np.ndarray, th: np.ndarray, g: np.ndarray) -> float:
+    """Log marginal likelihood, its exact gradient in θ written to ``g`` (forward sensitivities).
 
     Only the l and σn sensitivities are propagated: scaling σ² and σn² together by c scales K by
     c, so ∂/∂log σ + ∂/∂log σn = −n + yᵀK⁻¹y, and yᵀK⁻¹y is the sum of the innovations' v²/s.
-    Written out in scalars (suffix 1: d/dlog l, suffix 2: d/dlog σn); the transition terms are
-    reused while the time step repeats.
+    Written out in scalars (suffix 1: d/dlog l, suffix 2: d/dlog σn). Per step the costly parts
+    are the exponential of the transition and the log of the innovation variance, so: the
+    transition is reused while the time step repeats (to 1e-10 s, the float noise of differenced
+    stamps), Q(dt) and its derivative are closed forms in u = λ·dt, and log det K is summed as the
+    log of products of 8 innovation variances (each within [σn², σ² + σn²]: no under/overflow).
     """
     sig2 = math.exp(2.0 * th[0])
     lam = math.sqrt(3.0) / math.exp(th[1])
@@ -180,30 +190,36 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
     a1 = b1 = c1 = e1 = 0.0  # d(m0, m1, p00, p01)/dlog l
     f1 = dpinf1  # d p11 / dlog l
     a2 = b2 = c2 = e2 = f2 = 0.0  # the same for log σn
-    ll = quad = g1 = g2 = 0.0
+    ll = quad = g1 = g2 = log_det = 0.0
+    prod_s = 1.0
     prev_dt = -1.0
     a00 = a01 = a10 = a11 = d00 = d01 = d10 = d11 = 0.0
     q00 = q01 = q11 = dq00 = dq01 = dq11 = 0.0
     for k in range(t.shape[0]):
         if k > 0:
             dt = t[k] - t[k - 1]
-            if dt != prev_dt:
+            if abs(dt - prev_dt) > 1e-10:
                 prev_dt = dt
-                e = math.exp(-lam * dt)
-                a00 = e * (1.0 + lam * dt)
+                u = lam * dt
+                e = math.exp(-u)
+                a00 = e * (1.0 + u)
                 a01 = e * dt
-                a10 = -e * lam * lam * dt
-                a11 = e * (1.0 - lam * dt)
+                a10 = -e * lam * u
+                a11 = e * (1.0 - u)
                 # dA/dlog l = dA/dλ · (−λ)
-                d00 = lam * dt * dt * e * lam
-                d01 = dt * dt * e * lam
-                d10 = -e * lam * dt * (lam * dt - 2.0) * lam
-                d11 = dt * e * (2.0 - lam * dt) * lam
-                q00, q01, q11 = _axat(a00, a01, a10, a11, pinf0, 0.0, pinf1)
-                q00, q01, q11 = pinf0 - q00, -q01, pinf1 - q11
-                s00, s01, s11 = _sym_dapa(d00, d01, d10, d11, a00, a01, a10, a11, pinf0, 0.0, pinf1)
-                u00, u01, u11 = _axat(a00, a01, a10, a11, 0.0, 0.0, dpinf1)
-                dq00, dq01, dq11 = -s00 - u00, -s01 - u01, dpinf1 - s11 - u11
+                d00 = e * u * u
+                d01 = e * u * dt
+                d10 = -e * lam * u * (u - 2.0)
+                d11 = e * u * (2.0 - u)
+                # Q = P∞ − A P∞ Aᵀ and its derivative in closed form (u = λ·dt)
+                ee = e * e
+                q00 = sig2 * (1.0 - ee * (1.0 + 2.0 * u + 2.0 * u * u))
+                q01 = 2.0 * sig2 * lam * u * u * ee
+                w11 = 1.0 - ee * (1.0 - 2.0 * u + 2.0 * u * u)
+                q11 = pinf1 * w11
+                dq00 = -4.0 * sig2 * ee * u * u * u
+                dq01 = 2.0 * sig2 * lam * ee * u * u * (2.0 * u - 3.0)
+                dq11 = -pinf1 * (2.0 * w11 + 4.0 * u * ee * (1.0 - u) * (1.0 - u))
             # sensitivities first (they need the pre-step m and P)
             s00, s01, s11 = _sym_dapa(d00, d01, d10, d11, a00, a01, a10, a11, p00, p01, p11)
             u00, u01, u11 = _axat(a00, a01, a10, a11, c1, e1, f1)
@@ -217,7 +233,10 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
         s = p00 + r
         inv = 1.0 / s
         v = y[k] - m0
-        ll -= 0.5 * (LOG_2PI + math.log(s) + v * v * inv)
+        prod_s *= s
+        if k % 8 == 7:
+            log_det += math.log(prod_s)
+            prod_s = 1.0
         quad += v * v * inv
         k0 = p00 * inv
         k1 = p01 * inv
@@ -232,10 +251,11 @@ def loglik_grad(t: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, np
         p11 -= k1 * k1 * s
         p01 -= k0 * k1 * s
         p00 -= k0 * k0 * s
-    g = np.empty(3)
+    log_det += math.log(prod_s)
+    ll = -0.5 * (t.shape[0] * LOG_2PI + log_det + quad)
     g[1], g[2] = g1, g2
     g[0] = quad - t.shape[0] - g2
-    return ll, g
+    return ll
 
 
 @numba.njit(cache=True)
@@ -249,62 +269,111 @@ def maximise(
     max_iter: int,
     gtol: float,
 ) -> tuple[np.ndarray, float, int, np.ndarray]:
-    """Bounded BFGS ascent on the log marginal likelihood from ``theta0`` (projected steps).
-
-    ``hinv0`` is the starting inverse-Hessian estimate: the previous tick's, so a warm start also
-    keeps its curvature. Each trial point is evaluated with its gradient in one pass; ``evals``
-    counts those passes. Returns θ, the log-likelihood, evals and the updated estimate.
-    """
-    th = np.minimum(np.maximum(theta0.copy(), lo), hi)
-    f, g = loglik_grad(t, y, th)
+    """Bounded BFGS ascent on the log marginal likelihood from ``theta0``; see ``maximise_into``."""
+    th = theta0.copy()
     hinv = hinv0.copy()
+    f, evals = maximise_into(t, y, th, hinv, lo, hi, max_iter, gtol, np.empty((6, 3)))
+    return th, f, evals, hinv
+
+
+@numba.njit(cache=True)
+def maximise_into(
+    t: np.ndarray,
+    y: np.ndarray,
+    th: np.ndarray,
+    hinv: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    max_iter: int,
+    gtol: float,
+    work: np.ndarray,
+) -> tuple[float, int]:
+    """Bounded BFGS ascent (projected steps) on the log marginal likelihood, in place.
+
+    ``th`` is the start and ends at the optimum found; ``hinv`` is the starting inverse-Hessian
+    estimate (the previous tick's, so a warm start also keeps its curvature) and ends updated.
+    Each trial point is evaluated with its gradient in one pass; ``evals`` counts those passes.
+    Allocation-free (``work``: six 3-vectors): this loop runs hundreds of times per tick.
+    Returns the log-likelihood reached and evals.
+    """
+    g, gc, cand, d, hy, free = work[0], work[1], work[2], work[3], work[4], work[5]
+    for i in range(3):
+        th[i] = min(max(th[i], lo[i]), hi[i])
+    f = loglik_grad_into(t, y, th, g)
     evals = 1
     for _ in range(max_iter):
         # components pinned at a bound with the gradient pushing outward do not move
-        free = np.ones(3)
+        gnorm2 = 0.0
         for i in range(3):
-            if (th[i] <= lo[i] and g[i] < 0) or (th[i] >= hi[i] and g[i] > 0):
-                free[i] = 0.0
-        gf = g * free
-        if math.sqrt(np.sum(gf * gf)) < gtol:
+            pinned = (th[i] <= lo[i] and g[i] < 0) or (th[i] >= hi[i] and g[i] > 0)
+            free[i] = 0.0 if pinned else 1.0
+            cand[i] = free[i] * g[i]  # cand holds the free gradient until the line search
+            gnorm2 += cand[i] * cand[i]
+        if math.sqrt(gnorm2) < gtol:
             break
-        d = hinv @ gf * free
-        if np.dot(d, gf) <= 0:  # not an ascent direction: restart from the gradient
-            hinv = np.eye(3) * 0.1
-            d = 0.1 * gf
+        slope = 0.0
+        for i in range(3):
+            d[i] = 0.0
+            for j in range(3):
+                d[i] += hinv[i, j] * cand[j]
+            d[i] *= free[i]
+            slope += d[i] * cand[i]
+        if slope <= 0:  # not an ascent direction: restart from the gradient
+            for i in range(3):
+                for j in range(3):
+                    hinv[i, j] = 0.1 if i == j else 0.0
+                d[i] = 0.1 * cand[i]
+            slope = 0.1 * gnorm2
         alpha = 1.0
         accepted = False
-        cand = th
-        fc, gc = f, g
+        fc = f
         for _ls in range(20):
-            cand = np.minimum(np.maximum(th + alpha * d, lo), hi)
-            fc, gc = loglik_grad(t, y, cand)
+            for i in range(3):
+                cand[i] = min(max(th[i] + alpha * d[i], lo[i]), hi[i])
+            fc = loglik_grad_into(t, y, cand, gc)
             evals += 1
-            if fc >= f + 1e-4 * alpha * np.dot(gf, d) or fc > f + 1e-12:
+            if fc >= f + 1e-4 * alpha * slope or fc > f + 1e-12:
                 accepted = True
                 break
             alpha *= 0.5
         if not accepted:
             break
-        s = cand - th
-        yv = -(gc - g)  # ascent: BFGS on the negative log-likelihood
-        sy = np.dot(s, yv)
+        # BFGS on the negative log-likelihood: s = step, yv = -(gc - g);
+        # H' = H − ρ(s (Hy)ᵀ + (Hy) sᵀ) + (ρ² yᵀHy + ρ) s sᵀ
+        sy = 0.0
+        for i in range(3):
+            d[i] = cand[i] - th[i]  # d now holds the step s
+            sy -= d[i] * (gc[i] - g[i])
         if sy > 1e-12:
             rho = 1.0 / sy
-            eye = np.eye(3)
-            hinv = (eye - rho * np.outer(s, yv)) @ hinv @ (eye - rho * np.outer(yv, s)) + rho * np.outer(s, s)
+            yhy = 0.0
+            for i in range(3):
+                hy[i] = 0.0
+                for j in range(3):
+                    hy[i] -= hinv[i, j] * (gc[j] - g[j])
+            for i in range(3):
+                yhy -= (gc[i] - g[i]) * hy[i]
+            c = rho * rho * yhy + rho
+            for i in range(3):
+                for j in range(3):
+                    hinv[i, j] += -rho * (d[i] * hy[j] + hy[i] * d[j]) + c * d[i] * d[j]
         improvement = fc - f
-        th, f, g = cand, fc, gc
+        for i in range(3):
+            th[i] = cand[i]
+            g[i] = gc[i]
+        f = fc
         if improvement < 1e-9:
             break
-    return th, f, evals, hinv
+    return f, evals
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # Zenoh's threads keep receiving during a batch
 def fit_predict(
     t_flat: np.ndarray,
     y_flat: np.ndarray,
-    offsets: np.ndarray,
+    t_offsets: np.ndarray,
+    y_offsets: np.ndarray,
+    gps_per_window: int,
     thetas: np.ndarray,
     hinvs: np.ndarray,
     ticks: np.ndarray,
@@ -317,29 +386,50 @@ def fit_predict(
     restart_every: int,
     out: np.ndarray,
 ) -> None:
-    """Refit and predict any number of GPs in one call (GP i: samples offsets[i]:offsets[i+1]).
+    """Refit and predict any number of GPs in one call.
+
+    GP i fits ``y_flat[y_offsets[i]:y_offsets[i+1]]`` at the times of window
+    i // gps_per_window, ``t_flat[t_offsets[w]:t_offsets[w+1]]`` (a window's GPs share its times).
 
     θ and the inverse-Hessian estimate of each GP are warm-started from ``thetas[i]`` and
-    ``hinvs[i]`` and updated in place. Warm starts track the optimum as the window slides but can
-    sit in a poorer local optimum, so every ``restart_every`` ticks each GP also climbs from one
-    of ``restarts`` and keeps the better result. ``out[i]`` = (loglik, mean at its last input,
-    var there, mean at last input + horizons[i], var there, evaluations, derivative mean at its
+    ``hinvs[i]`` and updated in place; ``ticks[w]`` counts window w's fits so far. Warm starts
+    track the optimum as the window slides but can sit in a poorer local optimum, so every
+    ``restart_every`` ticks each GP also climbs from one of ``restarts`` and keeps the better
+    result. ``out[i]`` = (loglik, mean at its last input,
+    var there, mean at last input + horizons[w], var there, evaluations, derivative mean at its
     last input).
     """
-    fresh = np.eye(3) * 0.1
-    for i in range(offsets.shape[0] - 1):
-        t = t_flat[offsets[i] : offsets[i + 1]]
-        y = y_flat[offsets[i] : offsets[i + 1]]
-        th, f, evals, hinv = maximise(t, y, thetas[i], hinvs[i], lo, hi, max_iter, gtol)
-        if restart_every > 0 and ticks[i] % restart_every == 0:
-            start = restarts[(ticks[i] // restart_every) % restarts.shape[0]]
-            th2, f2, evals2, hinv2 = maximise(t, y, start, fresh, lo, hi, max_iter, gtol)
+    n_gps, n_windows = y_offsets.shape[0] - 1, t_offsets.shape[0] - 1
+    # numba does not check bounds: a mis-sized argument would read past an array, so check here
+    if n_gps != n_windows * gps_per_window:
+        raise ValueError("y_offsets must hold gps_per_window GPs per window of t_offsets")
+    if thetas.shape[0] != n_gps or hinvs.shape[0] != n_gps or out.shape[0] != n_gps:
+        raise ValueError("thetas, hinvs and out need one row per GP")
+    if ticks.shape[0] != n_windows or horizons.shape[0] != n_windows:
+        raise ValueError("ticks and horizons need one entry per window")
+    work = np.empty((6, 3))
+    th2 = np.empty(3)
+    hinv2 = np.empty((3, 3))
+    for i in range(n_gps):
+        w = i // gps_per_window
+        t = t_flat[t_offsets[w] : t_offsets[w + 1]]
+        y = y_flat[y_offsets[i] : y_offsets[i + 1]]
+        th = thetas[i]  # views: updated in place
+        hinv = hinvs[i]
+        f, evals = maximise_into(t, y, th, hinv, lo, hi, max_iter, gtol, work)
+        tick = ticks[w] + i % gps_per_window  # a window's GPs restart on different ticks
+        if restart_every > 0 and tick % restart_every == 0:
+            th2[:] = restarts[(tick // restart_every) % restarts.shape[0]]
+            hinv2[:] = 0.0
+            for j in range(3):
+                hinv2[j, j] = 0.1
+            f2, evals2 = maximise_into(t, y, th2, hinv2, lo, hi, max_iter, gtol, work)
             evals += evals2
             if f2 > f:
-                th, f, hinv = th2, f2, hinv2
-        thetas[i, :] = th
-        hinvs[i, :, :] = hinv
-        ll, mn, vn, mh, vh, slope = filter_gp(t, y, th[0], th[1], th[2], horizons[i])
+                f = f2
+                th[:] = th2
+                hinv[:] = hinv2
+        ll, mn, vn, mh, vh, slope = filter_gp(t, y, th[0], th[1], th[2], horizons[w])
         out[i, 0] = ll
         out[i, 1] = mn
         out[i, 2] = vn
