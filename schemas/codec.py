@@ -7,6 +7,7 @@ Every adapter uses this pair and no core ever does. ``decode`` raises ``DecodeEr
 from __future__ import annotations
 
 import math
+import threading
 from typing import Any, TypeVar
 
 import msgpack
@@ -43,8 +44,19 @@ def encoding_for(model: type[BaseModel]) -> str:
     return f"{ENCODING_PREFIX};{model.schema_id()}"  # type: ignore[attr-defined]
 
 
+class _Packers(threading.local):
+    """One reusable packer per thread (``packb`` builds one per call; queryables reply on Zenoh's
+    threads, so the packer is not shared across threads)."""
+
+    def __init__(self) -> None:
+        self.packer = msgpack.Packer(use_bin_type=True)
+
+
+_packers = _Packers()
+
+
 def encode(message: BaseModel) -> bytes:
-    data: bytes = msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+    data: bytes = _packers.packer.pack(message.__pydantic_serializer__.to_python(message))
     return data
 
 
@@ -93,7 +105,7 @@ def decode(payload: bytes, model: type[M]) -> M:
 
 def encode_attachment(pub_wall: float) -> bytes:
     """The Zenoh attachment of every sample: the wall time of publication."""
-    data: bytes = msgpack.packb({"pub_wall": pub_wall})
+    data: bytes = _packers.packer.pack({"pub_wall": pub_wall})
     return data
 
 

@@ -7,6 +7,7 @@ subscription to serve many cells from one process.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 from pydantic import BaseModel
@@ -89,6 +90,7 @@ class ParsedKey:
     model: type[BaseModel] | None
 
 
+@functools.lru_cache(maxsize=4096)  # every sample is parsed; a service sees few distinct keys
 def parse_key(key: str) -> ParsedKey:
     """Split a concrete key into cell and stream and name the model it carries (None if unknown)."""
     parts = str(key).split("/")

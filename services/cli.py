@@ -191,12 +191,15 @@ def bench_cells(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
     seconds: Annotated[float, typer.Option(help="Seconds per step of cells.")] = 6.0,
     model: Annotated[str | None, typer.Option(help="Predictor model (default: the service's).")] = None,
+    stamps: Annotated[
+        str, typer.Option(help="'tracker': recorded timing jitter; 'regular': exactly 34 Hz.")
+    ] = "tracker",
 ) -> None:
     """How many cells one predictor process sustains at 34 Hz with p99 below one frame."""
     from services.bench import write_json
     from services.predictor.bench_cells import bench
 
-    typer.echo(write_json(bench(seconds, model), json_out))
+    typer.echo(write_json(bench(seconds, model, stamps), json_out))
 
 
 @app.command("predict-eval")

@@ -4,6 +4,10 @@ A router and one predictor process (``--cell '*'``, the default model) are start
 port. This process plays N cells at once: every 1/34 s it publishes one tracker frame per cell
 (real and synthetic motion from the bundled sessions, each cell at another point of it) and
 times each prediction from the frame's publication to its arrival here (one machine, one clock).
+Stamps (session time) carry the recorded tracker's timing jitter by default (``stamps =
+"tracker"``: each frame's offset from the nominal 34 Hz grid, taken from the bundled synthetic
+sessions, ±2 ms); ``"regular"`` stamps every frame exactly on the grid, which the GP kernel
+handles faster (it reuses a transition while the time step repeats).
 N grows step by step; a step passes when every frame got its prediction and the p99 latency is
 below one frame period (29.4 ms). ``max_cells`` is the largest passing N.
 """
@@ -12,14 +16,16 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from schemas import keys
+from schemas.codec import DecodeError, decode, encode
 from schemas.messages import HandPrediction, TrackerFrame
-from services.runtime import Node, Received, ServiceSettings
+from services.runtime import Node, ServiceSettings
 from services.runtime.node import Publisher
 from services.stack import Stack, free_endpoint
 from services.tracker_bridge.sessions import bundled_sessions, load_session
@@ -30,22 +36,27 @@ STEPS = (10, 25, 50, 75, 100, 125, 150, 200, 250, 300)
 
 
 class CellPlayer:
-    """Publishes frames for many cells and collects the predictor's answers."""
+    """Publishes frames for many cells and collects the predictor's answers.
 
-    def __init__(self, endpoint: str, motion: np.ndarray) -> None:
+    Every 1/34 s it builds, validates and publishes one frame per cell, in cell order (the
+    frames of a tick leave over a few ms). It shares the predictor's 2-core machine, so answers
+    are kept as bytes with their arrival time and decoded after the step.
+    """
+
+    def __init__(self, endpoint: str, motion: np.ndarray, jitter: np.ndarray) -> None:
         self.node = Node("bench_cells", ServiceSettings(cell="*", connect=[endpoint]))
         self.motion = motion
+        self.jitter = jitter
         self.publishers: dict[str, Publisher[Any]] = {}
         self.seq: dict[str, int] = {}
-        self.latencies: list[float] = []
-        self.answered = 0
-        self.node.subscribe(keys.PREDICTOR_HAND, self._on_prediction)
+        self.answers: list[tuple[bytes, float]] = []
+        self.node.subscribe_raw(keys.PREDICTOR_HAND.key("*"), self._on_answer)
 
-    def _on_prediction(self, p: HandPrediction, received: Received) -> None:
-        self.answered += 1
-        self.latencies.append((received.recv_wall - p.frame_wall) * 1e3)
+    def _on_answer(self, _key: str, payload: bytes, recv_wall: float) -> None:
+        self.answers.append((payload, recv_wall))
 
-    def publish_tick(self, cells: int, tick: int) -> None:
+    def frames(self, cells: int, tick: int) -> Iterator[tuple[Publisher[Any], bytes]]:
+        """One tick's frames, one per cell, validated and encoded as they are asked for."""
         for c in range(cells):
             cell = f"bench{c}"
             pub = self.publishers.get(cell)
@@ -54,37 +65,42 @@ class CellPlayer:
             seq = self.seq.get(cell, 0)
             self.seq[cell] = seq + 1
             hand = self.motion[(tick + 37 * c) % len(self.motion)]
-            pub.put(
-                TrackerFrame(
-                    cell=cell,
-                    seq=seq,
-                    frame_seq=seq,
-                    stamp=tick * FRAME_S,
-                    session="bench",
-                    trial=0,
-                    hand=(float(hand[0]), float(hand[1]), float(hand[2])),
-                )
+            frame = TrackerFrame(
+                cell=cell,
+                seq=seq,
+                frame_seq=seq,
+                stamp=tick * FRAME_S + float(self.jitter[(tick + 37 * c) % len(self.jitter)]),
+                session="bench",
+                trial=0,
+                hand=(float(hand[0]), float(hand[1]), float(hand[2])),
             )
+            yield pub, encode(frame)
 
     def run_step(self, cells: int, seconds: float, first_tick: int) -> dict[str, Any]:
-        self.latencies.clear()
-        self.answered = 0
         ticks = int(seconds / FRAME_S)
+        self.answers.clear()
         start = time.time()
         for k in range(ticks):
-            due = start + k * FRAME_S
-            while (remaining := due - time.time()) > 0:
+            while (remaining := start + k * FRAME_S - time.time()) > 0:
                 self.node.poll(min(remaining, 0.005))
-            self.publish_tick(cells, first_tick + k)
+            for pub, payload in self.frames(cells, first_tick + k):
+                pub.put_raw(payload)
         deadline = time.time() + 2.0
-        while self.answered < ticks * cells and time.time() < deadline:
+        while len(self.answers) < ticks * cells and time.time() < deadline:
             self.node.poll(0.01)
-        warm = int(len(self.latencies) * 0.15)  # the first second: new cells warm up
-        lat = np.array(self.latencies[warm:]) if len(self.latencies) > warm else np.array([np.inf])
+        latencies, invalid = [], 0
+        for payload, recv_wall in self.answers:
+            try:
+                latencies.append((recv_wall - decode(payload, HandPrediction).frame_wall) * 1e3)
+            except DecodeError:
+                invalid += 1
+        warm = int(len(latencies) * 0.15)  # the first second: new cells warm up
+        lat = np.array(latencies[warm:]) if len(latencies) > warm else np.array([np.inf])
         return {
             "cells": cells,
             "frames": ticks * cells,
-            "answered": self.answered,
+            "answered": len(latencies),
+            "invalid_answers": invalid,
             "p50_ms": float(np.percentile(lat, 50)),
             "p99_ms": float(np.percentile(lat, 99)),
             "max_ms": float(lat.max()),
@@ -94,15 +110,32 @@ class CellPlayer:
         self.node.close()
 
 
-def bench(seconds: float = 6.0, model: str | None = None) -> dict[str, Any]:
+def tracker_jitter(regular: bool = False) -> np.ndarray:
+    """Offsets of recorded frames from the nominal 34 Hz grid, s (all zero if ``regular``)."""
+    offsets = []
+    for path in bundled_sessions():
+        if not path.name.startswith("synthetic"):  # the real reaches were resampled: no jitter
+            continue
+        stamps = np.array([f.stamp for f in load_session(path).frames])
+        grid = stamps[0] + np.arange(len(stamps)) * FRAME_S
+        offsets.append(stamps - grid - np.median(stamps - grid))
+    jitter = np.concatenate(offsets)
+    jitter = jitter[np.abs(jitter) < 0.25 * FRAME_S]  # within a trial; a new trial restarts the grid
+    return np.zeros(1) if regular else jitter
+
+
+def bench(seconds: float = 6.0, model: str | None = None, stamps: str = "tracker") -> dict[str, Any]:
+    if stamps not in ("tracker", "regular"):
+        raise ValueError(f"stamps must be 'tracker' or 'regular', got {stamps!r}")
     motion = np.vstack([np.array([f.hand for f in load_session(p).frames]) for p in bundled_sessions()])
+    jitter = tracker_jitter(regular=stamps == "regular")
     steps: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="hapticflow-cells-") as tmp, Stack(Path(tmp)) as stack:
         endpoint = free_endpoint()
         stack.start("router", "router", "--listen", endpoint)
         args = ["--connect", endpoint, "--cell", "*"] + (["--model", model] if model else [])
         stack.start("predictor", "predictor", *args)
-        player = CellPlayer(endpoint, motion)
+        player = CellPlayer(endpoint, motion, jitter)
         try:
             alive: list[str] = []
             player.node.subscribe_liveliness(
@@ -133,6 +166,7 @@ def bench(seconds: float = 6.0, model: str | None = None) -> dict[str, Any]:
         "max_cells": max(passing) if passing else 0,
         "budget_ms": BUDGET_MS,
         "model": model or "default",
+        "stamps": stamps,
         "seconds_per_step": seconds,
         "steps": steps,
     }

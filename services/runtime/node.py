@@ -168,6 +168,19 @@ class Node:
             )
         )
 
+    def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes, float], None]) -> None:
+        """``handler(key, payload, recv_wall)`` on the service thread, nothing decoded: for tools
+        that store or time bytes and decode later (a benchmark's load generator)."""
+
+        def deliver(sample: zenoh.Sample, recv_wall: float) -> None:
+            handler(str(sample.key_expr), sample.payload.to_bytes(), recv_wall)
+
+        self._declared.append(
+            self.session.declare_subscriber(
+                key_expr, lambda sample: self._inbox.put((deliver, sample, time.time()))
+            )
+        )
+
     def subscribe_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """``on_change(key, alive)`` on the service thread for tokens matching key_expr."""
 

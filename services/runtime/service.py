@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -54,4 +55,9 @@ def serve(
         prepare(settings)
     with Node(service, settings) as node:
         on_idle = build(node, settings)
+        # What exists now (modules, compiled code, settings) lives as long as the process: freeze
+        # it out of the cyclic collector, whose full passes over it stalled a busy predictor for
+        # ~40 ms every few seconds (measured with 100 cells).
+        gc.collect()
+        gc.freeze()
         node.run(on_idle)
