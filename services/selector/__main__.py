@@ -13,7 +13,7 @@ from schemas.scene import DEFAULT_SCENE, load_scene
 from services.runtime import Node, Received
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
-from services.selector.core import Inputs, get_strategy
+from services.selector.core import Inputs, Params, get_strategy
 
 
 class SelectorSettings(ServiceSettings):
@@ -25,12 +25,14 @@ class SelectorSettings(ServiceSettings):
 def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
     scene = load_scene(settings.scene)
     decide = get_strategy(settings.strategy)
+    params = Params()
     out = CellPublishers(node, keys.SELECTOR_TARGET)
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
         decision = decide(
             Inputs(hand=frame.hand, gaze_origin=frame.head_position, gaze_direction=frame.gaze_direction),
             scene,
+            params,
         )
         out.answer(
             frame,

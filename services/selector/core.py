@@ -1,14 +1,29 @@
-"""Selector core: which scene point the robot should go to, from the hand (and later more).
+"""Selector core: which scene point the robot should go to (paper §IV-C, Algorithms 2–5).
 
-Strategies are pure functions over plain values. This module has STA (paper §IV-C, Alg. 2): the
-interaction point nearest to the hand. The other strategies join it under the same signature.
+The six strategies are pure functions over plain values: the hand, the predicted hand (None when
+there is no prediction), the gaze ray (None when the frame has none), the scene and ``Params``.
+Readings of the ambiguous lines (DESIGN.md):
+
+- STC: the safe point taken is the one associated with — nearest to — the NN point (Alg. 3 line 6
+  says "nearest to the hand"; the text and the authors' code use the NN point).
+- STD: r₂ is the scaled distance of the predicted hand to *its own* nearest point P̂ (line 6 says P).
+- STE: gaze preselects the interaction point with the smallest λᵢ = lᵢ/Lᵢ (distance of the point
+  from the gaze ray over the distance along it), only if λ ≤ 0.2 as in the authors' code.
+- STF: r₁ is the scaled distance of the *actual* hand to the gaze point — "the selection is first
+  by gaze direction, then the actual hand, then the predicted hand" (§IV-C.6); Alg. 5 line 5 writes
+  the predicted hand, as Alg. 4 line 6 writes P for P̂.
+
+α scales distances as written (r₁ = d·α), so an interior point is chosen up to r/α from the hand
+used. A strategy that needs a prediction and gets none decides as its no-prediction counterpart
+(STB→STA, STD→STC, STF→STE); one that needs gaze and gets none (or no point within λ) decides as
+its gaze-free counterpart (STE→STC, STF→STD). Either way ``Decision.note`` says so.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 from schemas.messages import PointKind, Vec3
@@ -18,11 +33,25 @@ Rule = Literal["nn", "gp", "gaze", "safe"]
 
 
 @dataclass(frozen=True)
+class Params:
+    """Thresholds of the strategies (paper §IV-C, Table 3)."""
+
+    r: float = 0.2  # hand threshold, m
+    alpha: float = 0.8  # scaling of the distances compared with r (Alg. 4, 5)
+    gaze_lambda_max: float = 0.2  # largest l/L for gaze to preselect a point (authors' code)
+
+    def __post_init__(self) -> None:
+        if not (self.r > 0 and self.alpha > 0 and self.gaze_lambda_max > 0):
+            raise ValueError(f"strategy parameters must be positive, got {self}")
+
+
+@dataclass(frozen=True)
 class Decision:
     point: int
     kind: PointKind
     rule: Rule
     hand_used: Vec3
+    note: str | None = None  # why the strategy decided as its counterpart (no prediction, no gaze)
 
 
 @dataclass(frozen=True)
@@ -30,7 +59,7 @@ class Inputs:
     hand: Vec3
     predicted: Vec3 | None = None
     gaze_origin: Vec3 | None = None
-    gaze_direction: Vec3 | None = None
+    gaze_direction: Vec3 | None = None  # unit vector
 
 
 def nearest(points: tuple[ScenePoint, ...], p: Vec3) -> tuple[ScenePoint, float]:
@@ -38,15 +67,113 @@ def nearest(points: tuple[ScenePoint, ...], p: Vec3) -> tuple[ScenePoint, float]
     return best, math.dist(best.position, p)
 
 
-def strategy_sta(inputs: Inputs, scene: Scene) -> Decision:
-    """STA: nearest interaction point to the (raw) hand."""
+def safe_point_for(scene: Scene, position: Vec3) -> ScenePoint:
+    """The safe point associated with a position: the nearest one."""
+    return nearest(scene.safe, position)[0]
+
+
+def gaze_lambdas(scene: Scene, origin: Vec3, direction: Vec3) -> list[tuple[float, ScenePoint]]:
+    """λᵢ = lᵢ/Lᵢ for the interaction points in front of the eye (Lᵢ > 0)."""
+    out = []
+    for p in scene.interaction:
+        v = tuple(a - b for a, b in zip(p.position, origin, strict=True))
+        along = sum(a * b for a, b in zip(v, direction, strict=True))
+        if along <= 0:
+            continue
+        off = math.sqrt(max(sum(a * a for a in v) - along * along, 0.0))
+        out.append((off / along, p))
+    return out
+
+
+def gaze_point(inputs: Inputs, scene: Scene, params: Params) -> ScenePoint | None:
+    """The point gaze preselects: smallest λ, if within ``gaze_lambda_max``; None without gaze."""
+    if inputs.gaze_origin is None or inputs.gaze_direction is None:
+        return None
+    lambdas = gaze_lambdas(scene, inputs.gaze_origin, inputs.gaze_direction)
+    if not lambdas:
+        return None
+    lam, point = min(lambdas, key=lambda lp: lp[0])
+    return point if lam <= params.gaze_lambda_max else None
+
+
+def _as(decision: Decision, note: str) -> Decision:
+    return replace(decision, note=note)
+
+
+def strategy_sta(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STA (NN): the interaction point nearest to the hand."""
     point, _ = nearest(scene.interaction, inputs.hand)
     return Decision(point.id, "interaction", "nn", inputs.hand)
 
 
-Strategy = Callable[[Inputs, Scene], Decision]
-STRATEGIES: dict[str, Strategy] = {"STA": strategy_sta}
-NEEDS_PREDICTION: frozenset[str] = frozenset()
+def strategy_stb(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STB (GP-NN, Alg. 2): the interaction point nearest to the predicted hand."""
+    if inputs.predicted is None:
+        return _as(strategy_sta(inputs, scene, params), "no prediction: as STA")
+    point, _ = nearest(scene.interaction, inputs.predicted)
+    return Decision(point.id, "interaction", "gp", inputs.predicted)
+
+
+def strategy_stc(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STC (Safe NN, Alg. 3): the NN point if the hand is within r of it, else its safe point."""
+    point, d = nearest(scene.interaction, inputs.hand)
+    if d < params.r:
+        return Decision(point.id, "interaction", "nn", inputs.hand)
+    return Decision(safe_point_for(scene, point.position).id, "safe", "safe", inputs.hand)
+
+
+def strategy_std(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STD (Safe GP-NN, Alg. 4): the hand's NN point if r₁ < r, else the predicted hand's if
+    r₂ < r, else the safe point of the predicted hand's point."""
+    if inputs.predicted is None:
+        return _as(strategy_stc(inputs, scene, params), "no prediction: as STC")
+    p_nn, d_hand = nearest(scene.interaction, inputs.hand)
+    p_gp, d_pred = nearest(scene.interaction, inputs.predicted)
+    if d_hand * params.alpha < params.r:  # r₁
+        return Decision(p_nn.id, "interaction", "nn", inputs.hand)
+    if d_pred * params.alpha < params.r:  # r₂
+        return Decision(p_gp.id, "interaction", "gp", inputs.predicted)
+    return Decision(safe_point_for(scene, p_gp.position).id, "safe", "safe", inputs.predicted)
+
+
+def strategy_ste(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STE (Safe NN with gaze): the gaze point if the hand is within r of it, else its safe point."""
+    p_gz = gaze_point(inputs, scene, params)
+    if p_gz is None:
+        return _as(strategy_stc(inputs, scene, params), "no gaze point: as STC")
+    if math.dist(inputs.hand, p_gz.position) < params.r:
+        return Decision(p_gz.id, "interaction", "gaze", inputs.hand)
+    return Decision(safe_point_for(scene, p_gz.position).id, "safe", "safe", inputs.hand)
+
+
+def strategy_stf(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STF (Gaze Safe GP-NN, Alg. 5): the gaze point if r₁ < r, else the predicted hand's point if
+    r₂ < r, else the safe point of the predicted hand's point."""
+    if inputs.predicted is None:
+        return _as(strategy_ste(inputs, scene, params), "no prediction: as STE")
+    p_gz = gaze_point(inputs, scene, params)
+    if p_gz is None:
+        return _as(strategy_std(inputs, scene, params), "no gaze point: as STD")
+    p_gp, d_pred = nearest(scene.interaction, inputs.predicted)
+    if math.dist(inputs.hand, p_gz.position) * params.alpha < params.r:  # r₁
+        return Decision(p_gz.id, "interaction", "gaze", inputs.hand)
+    if d_pred * params.alpha < params.r:  # r₂
+        return Decision(p_gp.id, "interaction", "gp", inputs.predicted)
+    return Decision(safe_point_for(scene, p_gp.position).id, "safe", "safe", inputs.predicted)
+
+
+Strategy = Callable[[Inputs, Scene, Params], Decision]
+STRATEGIES: dict[str, Strategy] = {
+    "STA": strategy_sta,
+    "STB": strategy_stb,
+    "STC": strategy_stc,
+    "STD": strategy_std,
+    "STE": strategy_ste,
+    "STF": strategy_stf,
+}
+# the strategy each one decides as when its prediction is missing (DESIGN.md, real-time mode)
+WITHOUT_PREDICTION: dict[str, str] = {"STB": "STA", "STD": "STC", "STF": "STE"}
+NEEDS_PREDICTION: frozenset[str] = frozenset(WITHOUT_PREDICTION)
 
 
 def get_strategy(name: str) -> Strategy:
