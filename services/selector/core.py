@@ -100,6 +100,14 @@ def _as(decision: Decision, note: str) -> Decision:
     return replace(decision, note=note)
 
 
+def _predicted_or_safe(predicted: Vec3, scene: Scene, params: Params) -> Decision:
+    """The second half of Alg. 4 and 5: the predicted hand's point if r₂ < r, else its safe point."""
+    p_gp, d_pred = nearest(scene.interaction, predicted)
+    if d_pred * params.alpha < params.r:  # r₂
+        return Decision(p_gp.id, "interaction", "gp", predicted)
+    return Decision(safe_point_for(scene, p_gp.position).id, "safe", "safe", predicted)
+
+
 def strategy_sta(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
     """STA (NN): the interaction point nearest to the hand."""
     point, _ = nearest(scene.interaction, inputs.hand)
@@ -128,12 +136,9 @@ def strategy_std(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     if inputs.predicted is None:
         return _as(strategy_stc(inputs, scene, params), "no prediction: as STC")
     p_nn, d_hand = nearest(scene.interaction, inputs.hand)
-    p_gp, d_pred = nearest(scene.interaction, inputs.predicted)
     if d_hand * params.alpha < params.r:  # r₁
         return Decision(p_nn.id, "interaction", "nn", inputs.hand)
-    if d_pred * params.alpha < params.r:  # r₂
-        return Decision(p_gp.id, "interaction", "gp", inputs.predicted)
-    return Decision(safe_point_for(scene, p_gp.position).id, "safe", "safe", inputs.predicted)
+    return _predicted_or_safe(inputs.predicted, scene, params)
 
 
 def strategy_ste(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
@@ -154,12 +159,9 @@ def strategy_stf(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     p_gz = gaze_point(inputs, scene, params)
     if p_gz is None:
         return _as(strategy_std(inputs, scene, params), "no gaze point: as STD")
-    p_gp, d_pred = nearest(scene.interaction, inputs.predicted)
     if math.dist(inputs.hand, p_gz.position) * params.alpha < params.r:  # r₁
         return Decision(p_gz.id, "interaction", "gaze", inputs.hand)
-    if d_pred * params.alpha < params.r:  # r₂
-        return Decision(p_gp.id, "interaction", "gp", inputs.predicted)
-    return Decision(safe_point_for(scene, p_gp.position).id, "safe", "safe", inputs.predicted)
+    return _predicted_or_safe(inputs.predicted, scene, params)
 
 
 Strategy = Callable[[Inputs, Scene, Params], Decision]
