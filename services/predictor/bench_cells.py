@@ -14,6 +14,7 @@ below one frame period (29.4 ms). ``max_cells`` is the largest passing N.
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from collections.abc import Iterator
@@ -110,8 +111,19 @@ class CellPlayer:
         self.node.close()
 
 
+def process_cpu_s(pid: int) -> float | None:
+    """User + system CPU time of a process so far, s (Linux /proc; None where there is none)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def tracker_jitter(regular: bool = False) -> np.ndarray:
     """Offsets of recorded frames from the nominal 34 Hz grid, s (all zero if ``regular``)."""
+    if regular:
+        return np.zeros(1)
     offsets = []
     for path in bundled_sessions():
         if not path.name.startswith("synthetic"):  # the real reaches were resampled: no jitter
@@ -120,8 +132,7 @@ def tracker_jitter(regular: bool = False) -> np.ndarray:
         grid = stamps[0] + np.arange(len(stamps)) * FRAME_S
         offsets.append(stamps - grid - np.median(stamps - grid))
     jitter = np.concatenate(offsets)
-    jitter = jitter[np.abs(jitter) < 0.25 * FRAME_S]  # within a trial; a new trial restarts the grid
-    return np.zeros(1) if regular else jitter
+    return jitter[np.abs(jitter) < 0.25 * FRAME_S]  # within a trial; a new trial restarts the grid
 
 
 def bench(seconds: float = 6.0, model: str | None = None, stamps: str = "tracker") -> dict[str, Any]:
@@ -134,7 +145,7 @@ def bench(seconds: float = 6.0, model: str | None = None, stamps: str = "tracker
         endpoint = free_endpoint()
         stack.start("router", "router", "--listen", endpoint)
         args = ["--connect", endpoint, "--cell", "*"] + (["--model", model] if model else [])
-        stack.start("predictor", "predictor", *args)
+        predictor = stack.start("predictor", "predictor", *args)
         player = CellPlayer(endpoint, motion, jitter)
         try:
             alive: list[str] = []
@@ -146,7 +157,14 @@ def bench(seconds: float = 6.0, model: str | None = None, stamps: str = "tracker
                 player.node.poll(0.05)
             tick = 0
             for cells in STEPS:
+                cpu_before, wall_before = process_cpu_s(predictor.pid), time.monotonic()
                 result = player.run_step(cells, seconds, tick)
+                cpu_after = process_cpu_s(predictor.pid)
+                result["predictor_cpu_pct"] = (
+                    None
+                    if cpu_before is None or cpu_after is None
+                    else 100.0 * (cpu_after - cpu_before) / (time.monotonic() - wall_before)
+                )
                 tick += int(seconds / FRAME_S)
                 result["passed"] = bool(
                     result["answered"] == result["frames"] and result["p99_ms"] < BUDGET_MS
@@ -154,7 +172,8 @@ def bench(seconds: float = 6.0, model: str | None = None, stamps: str = "tracker
                 steps.append(result)
                 print(
                     f"{cells:4d} cells: p50 {result['p50_ms']:.2f} ms, p99 {result['p99_ms']:.2f} ms, "
-                    f"{result['answered']}/{result['frames']} answered",
+                    f"{result['answered']}/{result['frames']} answered, "
+                    f"predictor CPU {result['predictor_cpu_pct'] or float('nan'):.0f} % of a core",
                     flush=True,
                 )
                 if not result["passed"]:

@@ -203,19 +203,28 @@ class PredictorCore:
             raise result
         return result
 
-    def _window(self, s: Sample) -> tuple[_Track, bool]:
-        """The cell's track with ``s`` appended and the window trimmed; True if it is new."""
+    def _model_for(self, cell: str) -> Model:
+        """A fresh model for ``cell``; GP models get their restart phase from the cell's name, so
+        cells that begin together do not all restart on the same tick."""
+        from services.predictor.gp.models import StateSpaceGP  # optional: numba
+
+        model = self.new_model()
+        if isinstance(model, StateSpaceGP):
+            model.stagger(zlib.crc32(cell.encode()))
+        return model
+
+    def _window(self, s: Sample) -> _Track:
+        """The cell's track with ``s`` appended and the window trimmed."""
         key = (s.session, s.trial)
         track = self._tracks.get(s.cell)
-        fresh = track is None or track.key != key
         if track is None or track.key != key:
-            track = self._tracks[s.cell] = _Track(key, self.new_model())
+            track = self._tracks[s.cell] = _Track(key, self._model_for(s.cell))
         elif s.t <= track.t[-1]:
             raise InputError("out_of_order", f"stamp {s.t} not after {track.t[-1]} in cell {s.cell!r}")
         track.append(s.t, s.hand, s.velocity)
         # The window is (t - w, t]: at 34 Hz, w = 2.0 s holds the paper's 68 frames.
         track.trim(s.t - self.window_s + 1e-9)
-        return track, fresh
+        return track
 
     def step_batch(self, samples: list[Sample]) -> list[Prediction | InputError]:
         """Advance many cells at once; the GP fits run as one batch per round of distinct cells.
@@ -232,14 +241,12 @@ class PredictorCore:
         jobs: list[tuple[int, GPJob]] = []
         for i, sample in enumerate(samples):
             try:
-                track, fresh = self._window(sample)
+                track = self._window(sample)
             except InputError as err:
                 results[i] = err
                 continue
             model = track.model
             if isinstance(model, StateSpaceGP):
-                if fresh:  # restarts of cells that began together fall on different ticks
-                    model.stagger(zlib.crc32(sample.cell.encode()))
                 job = model.job(track.t, track.x, track.velocities(), self.horizon_s)
                 if job is not None:  # fitted below with the other cells
                     jobs.append((i, job))

@@ -149,11 +149,7 @@ class Node:
         def deliver(sample: zenoh.Sample, recv_wall: float) -> None:
             self._dispatch(sub, sample, recv_wall)
 
-        self._declared.append(
-            self.session.declare_subscriber(
-                stream.key(served), lambda sample: self._inbox.put((deliver, sample, time.time()))
-            )
-        )
+        self._queue_samples(stream.key(served), deliver)
 
     def subscribe_all(self, key_expr: str, handler: Callable[[Message, Received], None]) -> None:
         """Every valid stream message under ``key_expr`` (e.g. ``hri/**``), whatever its model."""
@@ -162,11 +158,7 @@ class Node:
         def deliver(sample: zenoh.Sample, recv_wall: float) -> None:
             self._dispatch(sub, sample, recv_wall)
 
-        self._declared.append(
-            self.session.declare_subscriber(
-                key_expr, lambda sample: self._inbox.put((deliver, sample, time.time()))
-            )
-        )
+        self._queue_samples(key_expr, deliver)
 
     def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes, float], None]) -> None:
         """``handler(key, payload, recv_wall)`` on the service thread, nothing decoded: for tools
@@ -175,6 +167,10 @@ class Node:
         def deliver(sample: zenoh.Sample, recv_wall: float) -> None:
             handler(str(sample.key_expr), sample.payload.to_bytes(), recv_wall)
 
+        self._queue_samples(key_expr, deliver)
+
+    def _queue_samples(self, key_expr: str, deliver: Callable[[zenoh.Sample, float], None]) -> None:
+        """Subscribe: each sample is queued, stamped with its arrival time, for the service thread."""
         self._declared.append(
             self.session.declare_subscriber(
                 key_expr, lambda sample: self._inbox.put((deliver, sample, time.time()))
