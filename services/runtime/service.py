@@ -47,9 +47,11 @@ def serve(
     build: Callable[[Node, S], Callable[[], None] | None],
     argv: Sequence[str] | None,
     prepare: Callable[[S], None] | None = None,
+    tick_s: float = 0.05,
 ) -> None:
     """Parse settings, ``prepare`` (before the service announces itself alive), open the node,
-    let ``build`` wire it, then dispatch until stopped."""
+    let ``build`` wire it, then dispatch until stopped (``build``'s idle callback runs at least
+    every ``tick_s``)."""
     settings = parse_settings(settings_cls, argv)
     if prepare is not None:
         prepare(settings)
@@ -60,4 +62,4 @@ def serve(
         # ~40 ms every few seconds (measured with 100 cells).
         gc.collect()
         gc.freeze()
-        node.run(on_idle)
+        node.run(on_idle, tick_s)

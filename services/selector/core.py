@@ -1,5 +1,7 @@
 """Selector core: which scene point the robot should go to (paper §IV-C, Algorithms 2–5).
 
+STA–STF are the paper's; STV (Sure GP-NN) goes beyond it and uses the predictive variance.
+
 The six strategies are pure functions over plain values: the hand, the predicted hand (None when
 there is no prediction), the gaze ray (None when the frame has none), the scene and ``Params``.
 Readings of the ambiguous lines (DESIGN.md):
@@ -39,9 +41,12 @@ class Params:
     r: float = 0.2  # hand threshold, m
     alpha: float = 0.8  # scaling of the distances compared with r (Alg. 4, 5)
     gaze_lambda_max: float = 0.2  # largest l/L for gaze to preselect a point (authors' code)
+    sure_z: float = 2.0  # STV: a prediction is sure when sure_z·σ is under half the point margin
+    commit_r: float = 0.4  # STV: radius (scaled by α) within which a sure prediction commits, m
 
     def __post_init__(self) -> None:
-        if not (self.r > 0 and self.alpha > 0 and self.gaze_lambda_max > 0):
+        values = (self.r, self.alpha, self.gaze_lambda_max, self.sure_z, self.commit_r)
+        if not all(v > 0 for v in values):
             raise ValueError(f"strategy parameters must be positive, got {self}")
 
 
@@ -58,6 +63,7 @@ class Decision:
 class Inputs:
     hand: Vec3
     predicted: Vec3 | None = None
+    predicted_variance: Vec3 | None = None  # per axis, m², at the horizon
     gaze_origin: Vec3 | None = None
     gaze_direction: Vec3 | None = None  # unit vector
 
@@ -164,6 +170,35 @@ def strategy_stf(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     return _predicted_or_safe(inputs.predicted, scene, params)
 
 
+def strategy_stv(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STV, Sure GP-NN (beyond the paper): STD that weighs the prediction by its own variance.
+
+    The paper switches on distance alone, though predictions are least certain exactly while the
+    hand travels. Here the predicted hand's point P̂ counts only when it is *sure*: the predictive
+    standard deviation σ = √(σx² + σy² + σz²) at the horizon, times ``sure_z``, is under half the
+    margin between the predicted hand's nearest and second-nearest interaction points. A sure
+    prediction commits early — within ``commit_r`` (scaled by α, as r is) instead of r; an unsure
+    one is not used at all: the robot waits on the safe point of the raw hand's point, as STC.
+    The hand within r of a point (scaled by α) takes that point, as in STD line 7.
+    """
+    p_nn, d_hand = nearest(scene.interaction, inputs.hand)
+    if d_hand * params.alpha < params.r:
+        return Decision(p_nn.id, "interaction", "nn", inputs.hand)
+    if inputs.predicted is None or inputs.predicted_variance is None:
+        return _as(strategy_stc(inputs, scene, params), "no prediction: as STC")
+    predicted = inputs.predicted
+    ranked = sorted(scene.interaction, key=lambda q: math.dist(q.position, predicted))
+    p_gp = ranked[0]
+    d_pred = math.dist(p_gp.position, predicted)
+    margin = math.dist(ranked[1].position, predicted) - d_pred if len(ranked) > 1 else math.inf
+    sigma = math.sqrt(sum(max(v, 0.0) for v in inputs.predicted_variance))
+    if params.sure_z * sigma < margin / 2:
+        if d_pred * params.alpha < params.commit_r:
+            return Decision(p_gp.id, "interaction", "gp", predicted)
+        return Decision(safe_point_for(scene, p_gp.position).id, "safe", "safe", predicted)
+    return Decision(safe_point_for(scene, p_nn.position).id, "safe", "safe", inputs.hand)
+
+
 Strategy = Callable[[Inputs, Scene, Params], Decision]
 STRATEGIES: dict[str, Strategy] = {
     "STA": strategy_sta,
@@ -172,9 +207,10 @@ STRATEGIES: dict[str, Strategy] = {
     "STD": strategy_std,
     "STE": strategy_ste,
     "STF": strategy_stf,
+    "STV": strategy_stv,
 }
 # the strategy each one decides as when its prediction is missing (DESIGN.md, real-time mode)
-WITHOUT_PREDICTION: dict[str, str] = {"STB": "STA", "STD": "STC", "STF": "STE"}
+WITHOUT_PREDICTION: dict[str, str] = {"STB": "STA", "STD": "STC", "STF": "STE", "STV": "STC"}
 NEEDS_PREDICTION: frozenset[str] = frozenset(WITHOUT_PREDICTION)
 
 

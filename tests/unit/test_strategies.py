@@ -22,6 +22,7 @@ from services.selector.core import (
     strategy_std,
     strategy_ste,
     strategy_stf,
+    strategy_stv,
 )
 
 pytestmark = pytest.mark.unit
@@ -142,8 +143,29 @@ def test_stf_without_gaze_is_std_and_without_prediction_is_ste() -> None:
 
 
 def test_every_prediction_strategy_has_a_counterpart() -> None:
-    assert set(WITHOUT_PREDICTION) == {"STB", "STD", "STF"}
+    assert set(WITHOUT_PREDICTION) == {"STB", "STD", "STF", "STV"}
     assert set(WITHOUT_PREDICTION.values()) <= set(STRATEGIES)
+
+
+def test_stv_commits_early_on_a_sure_prediction_and_waits_safe_on_an_unsure_one() -> None:
+    hand = at(1, dx=0.45)  # far from both points: STD would go by the prediction's distance alone
+    predicted = at(2, dx=0.3)  # 0.3 m from point 2: beyond r/α = 0.25, within commit_r/α = 0.5
+    sure = Inputs(hand=hand, predicted=predicted, predicted_variance=(1e-4, 1e-4, 1e-4))  # σ 1.7 cm
+    unsure = Inputs(hand=hand, predicted=predicted, predicted_variance=(0.01, 0.01, 0.01))  # σ 17 cm
+    assert strategy_std(sure, SCENE, P).kind == "safe"  # STD: r₂ = 0.24 ≥ r
+    d = strategy_stv(sure, SCENE, P)
+    assert (d.point, d.rule, d.hand_used) == (2, "gp", predicted)
+    d = strategy_stv(unsure, SCENE, P)  # margin to point 1 ≈ 0.37 m < 2·2σ: the raw hand's safe point
+    assert (d.point, d.kind, d.hand_used) == (11, "safe", hand)
+
+
+def test_stv_keeps_the_hand_rule_and_falls_back_to_stc_without_variance() -> None:
+    d = strategy_stv(
+        Inputs(hand=at(1, dx=0.1), predicted=at(2), predicted_variance=(1.0, 1.0, 1.0)), SCENE, P
+    )
+    assert (d.point, d.rule) == (1, "nn")
+    d = strategy_stv(Inputs(hand=at(2, dx=0.3), predicted=at(2)), SCENE, P)
+    assert (d.point, d.note) == (12, "no prediction: as STC")
 
 
 # -- properties over the bundled scene and random inputs ------------------------------------------
@@ -160,6 +182,7 @@ unit = vec.filter(lambda v: math.sqrt(sum(c * c for c in v)) > 1e-3).map(
 @given(
     hand=vec,
     predicted=st.none() | vec,
+    variance=st.tuples(*[st.floats(0, 0.05)] * 3),
     origin=st.none() | vec,
     direction=unit,
     name=st.sampled_from(sorted(STRATEGIES)),
@@ -167,16 +190,19 @@ unit = vec.filter(lambda v: math.sqrt(sum(c * c for c in v)) > 1e-3).map(
 def test_every_decision_is_a_point_of_the_scene_and_safe_strategies_stay_within_r_over_alpha(
     hand: tuple[float, float, float],
     predicted: tuple[float, float, float] | None,
+    variance: tuple[float, float, float],
     origin: tuple[float, float, float] | None,
     direction: tuple[float, float, float],
     name: str,
 ) -> None:
-    inputs = Inputs(hand, predicted, origin, direction if origin is not None else None)
+    inputs = Inputs(hand, predicted, variance, origin, direction if origin is not None else None)
     d = STRATEGIES[name](inputs, LOBBY, P)
     point = LOBBY.point(d.point)
     assert point.kind == d.kind
     if name in ("STC", "STD", "STE", "STF") and d.kind == "interaction":
         assert math.dist(point.position, d.hand_used) < P.r / P.alpha + 1e-9
+    if name == "STV" and d.kind == "interaction":  # a sure prediction commits within commit_r/α
+        assert math.dist(point.position, d.hand_used) < max(P.r, P.commit_r) / P.alpha + 1e-9
     if name == "STA":
         brute = min(LOBBY.interaction, key=lambda q: math.dist(q.position, hand))
         assert math.dist(point.position, hand) == pytest.approx(math.dist(brute.position, hand))
