@@ -202,6 +202,23 @@ def bench_cells(
     typer.echo(write_json(bench(seconds, model, stamps), json_out))
 
 
+@app.command("timeline")
+def timeline_cmd(
+    session: Annotated[Path, typer.Argument(help="Session file (MCAP).")],
+    trial: Annotated[int, typer.Option(help="Trial index in the session.")] = 0,
+    strategy: Annotated[list[str] | None, typer.Option("--strategy", help="Strategy (repeatable).")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the timeline here.")] = None,
+) -> None:
+    """When each strategy changes its decided point along one trial (paper §VI-A.2)."""
+    from services.bench import write_json
+    from services.selector.timeline import table, timeline
+
+    result = timeline(session, trial, strategy or ["STA", "STB"])
+    typer.echo(table(result))
+    if json_out is not None:
+        write_json(result, json_out)
+
+
 @app.command("predict-eval")
 def predict_eval(
     sessions: Annotated[list[Path], typer.Argument(help="Session files: MCAP or tracker CSV.")],

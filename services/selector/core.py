@@ -80,6 +80,10 @@ def safe_point_for(scene: Scene, position: Vec3) -> ScenePoint:
 
 def gaze_lambdas(scene: Scene, origin: Vec3, direction: Vec3) -> list[tuple[float, ScenePoint]]:
     """λᵢ = lᵢ/Lᵢ for the interaction points in front of the eye (Lᵢ > 0)."""
+    norm = math.sqrt(sum(c * c for c in direction))
+    if norm == 0:
+        return []
+    direction = (direction[0] / norm, direction[1] / norm, direction[2] / norm)
     out = []
     for p in scene.interaction:
         v = tuple(a - b for a, b in zip(p.position, origin, strict=True))

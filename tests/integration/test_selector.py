@@ -120,7 +120,8 @@ def test_selector_falls_back_within_a_frame_of_the_predictor_going_and_resumes(
     )
     print(
         f"\ntoken gone {1e3 * (gone_at - player.sent[killed_at - 1]):.0f} ms after the last frame before"
-        f" the kill; {deadline_misses} deadline fallbacks before it, {len(gone)} frames decided with no predictor"
+        f" the kill; {deadline_misses} deadline fallbacks before it,"
+        f" {len(gone)} frames decided with no predictor"
     )
     for k in gone:
         d = player.decisions[k]
