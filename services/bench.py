@@ -1,7 +1,8 @@
 """``hapticflow bench replay``: a session through the six real processes, timed.
 
-Prints and saves the replay rate (frames per second through all five services) and the per-hop
-latency read from the run's recording (wall clocks of one machine).
+Prints and saves the replay rate (frames per second through all five services), the per-hop
+latency read from the run's recording (wall clocks of one machine) and the selector's fallbacks
+by reason.
 """
 
 from __future__ import annotations
@@ -10,12 +11,13 @@ import json
 import re
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 from schemas.codec import decode
 from schemas.keys import TRACKER_FRAME, parse_key
-from schemas.messages import Message, TrialInfo
+from schemas.messages import Message, TargetDecision, TrialInfo
 from services.recorder.latency import hop_latencies, summarise
 from services.runtime.recording import read_messages
 from services.stack import Stack, free_endpoint
@@ -78,6 +80,9 @@ def bench_replay(
             "seconds": seconds,
             "frames_per_s": frames / seconds if seconds else 0.0,
             "hops": summarise(hop_latencies(messages)),
+            "selector_fallbacks": dict(
+                Counter(m.fallback_reason for m in messages if isinstance(m, TargetDecision) and m.fallback)
+            ),
         }
 
 

@@ -104,7 +104,8 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         else:
             alive_tokens.discard(key)
         node.log.info("predictor %s %s (%d alive)", key, "up" if alive else "gone", len(alive_tokens))
-        for ready in pairing.set_predictor_alive(bool(alive_tokens), time.monotonic()):
+        cells = frozenset(keys.parse_key(token).cell for token in alive_tokens)  # "*": a wildcard one
+        for ready in pairing.set_predicted_cells(cells, time.monotonic()):
             publish(ready)
 
     def on_idle() -> None:

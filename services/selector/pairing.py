@@ -45,7 +45,7 @@ class Pairing(Generic[F, P]):
         if deadline_s is not None and deadline_s < 0:
             raise ValueError(f"deadline must be ≥ 0 s or None, got {deadline_s}")
         self.deadline_s = deadline_s
-        self.predictor_alive = False
+        self.predicted_cells: frozenset[str] = frozenset()  # cells a live predictor serves; "*": all
         self.late_predictions = 0
         self._waiting: dict[str, deque[_Waiting[F]]] = {}
         self._early: dict[str, dict[int, P]] = {}
@@ -76,10 +76,18 @@ class Pairing(Generic[F, P]):
             out += self._release(cell, now)
         return out
 
-    def set_predictor_alive(self, alive: bool, now: float) -> list[Ready[F, P]]:
-        """A predictor appeared or went away; when none is left, nothing waits any more."""
-        self.predictor_alive = alive
+    def set_predicted_cells(self, cells: frozenset[str], now: float) -> list[Ready[F, P]]:
+        """The cells live predictors serve changed ("*": every cell); a cell none serves does not
+        wait any more."""
+        self.predicted_cells = cells
         return self.tick(now)
+
+    def set_predictor_alive(self, alive: bool, now: float) -> list[Ready[F, P]]:
+        """One predictor for every cell appeared or went away."""
+        return self.set_predicted_cells(frozenset({"*"} if alive else ()), now)
+
+    def predicted(self, cell: str) -> bool:
+        return cell in self.predicted_cells or "*" in self.predicted_cells
 
     def waiting(self) -> int:
         return sum(len(q) for q in self._waiting.values())
@@ -93,7 +101,7 @@ class Pairing(Generic[F, P]):
             prediction = early.pop(head.frame_seq, None)
             if prediction is not None:
                 ready = Ready(cell, head.frame_seq, head.frame, prediction)
-            elif not self.predictor_alive:
+            elif not self.predicted(cell):
                 ready = Ready(cell, head.frame_seq, head.frame, None, "no_predictor")
             elif head.due is not None and now >= head.due:
                 ready = Ready(cell, head.frame_seq, head.frame, None, "deadline")

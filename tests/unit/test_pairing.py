@@ -104,3 +104,13 @@ def test_every_frame_leaves_once_in_order_with_its_own_prediction(events: list[t
     for r in out:
         assert r.prediction is None or r.prediction == -r.frame
         assert (r.prediction is None) == (r.missing is not None)
+
+
+def test_a_cell_no_live_predictor_serves_does_not_wait() -> None:
+    pairing: Pairing[str, str] = Pairing(None)
+    pairing.set_predicted_cells(frozenset({"a"}), 0.0)  # a predictor for cell a only
+    assert pairing.frame("a", 0, "a0", 0.0) == []
+    [ready] = pairing.frame("b", 0, "b0", 0.0)
+    assert ready.missing == "no_predictor"
+    pairing.set_predicted_cells(frozenset({"*"}), 0.1)  # a wildcard predictor serves b too
+    assert pairing.frame("b", 1, "b1", 0.1) == []
