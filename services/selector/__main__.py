@@ -32,11 +32,15 @@ class SelectorSettings(ServiceSettings):
     model_config = settings_config("selector")
     strategy: Literal["STA", "STB", "STC", "STD", "STE", "STF", "STV"] = "STD"
     scene: Path = DEFAULT_SCENE
-    r: float = Field(default=0.2, gt=0, description="Hand threshold r, m (paper: 0.2).")
-    alpha: float = Field(default=0.8, gt=0, description="Distance scaling α (paper: 0.8).")
-    gaze_lambda_max: float = Field(default=0.2, gt=0, description="Largest l/L for a gaze point.")
-    sure_z: float = Field(default=2.0, gt=0, description="STV: z of a sure prediction.")
-    commit_r: float = Field(default=0.4, gt=0, description="STV: commit radius of a sure prediction, m.")
+    r: float = Field(default=Params.r, gt=0, description="Hand threshold r, m (paper: 0.2).")
+    alpha: float = Field(default=Params.alpha, gt=0, description="Distance scaling α (paper: 0.8).")
+    gaze_lambda_max: float = Field(
+        default=Params.gaze_lambda_max, gt=0, description="Largest l/L for a gaze point."
+    )
+    sure_z: float = Field(default=Params.sure_z, gt=0, description="STV: z of a sure prediction.")
+    commit_r: float = Field(
+        default=Params.commit_r, gt=0, description="STV: commit radius of a sure prediction, m."
+    )
     deadline_ms: float = Field(
         default=20.0, ge=0, description="Wait for a frame's prediction at most this long (0: no limit)."
     )
