@@ -63,6 +63,13 @@ class Scene(_Strict):
     human: HumanSphere
     robot: RobotBase
     prop_offset: Vec3 = Field(description="Prop centre in the flange frame, m.")
+    prop_tilt_deg: float = Field(
+        default=60.0,
+        ge=0,
+        le=90,
+        description="Prop presentation: the flange z axis points away from the base towards the point's"
+        " azimuth, tilted this far below horizontal.",
+    )
     safe_plane_tolerance_m: float = 0.01
 
     @model_validator(mode="after")
