@@ -202,6 +202,19 @@ def bench_cells(
     typer.echo(write_json(bench(seconds, model, stamps), json_out))
 
 
+@app.command("snapshot")
+def snapshot_cmd(
+    out: Annotated[Path, typer.Option("--out", help="PNG file to write.")],
+    point: Annotated[int | None, typer.Option(help="Present the prop at this point.")] = 2,
+    scene: Annotated[Path | None, typer.Option(help="Scene TOML (default: the bundled cockpit).")] = None,
+) -> None:
+    """Render the scene (robot, prop, points, safe points, partition plane, human) to a PNG."""
+    from schemas.scene import DEFAULT_SCENE, load_scene
+    from services.executor.snapshot import snapshot
+
+    typer.echo(f"wrote {snapshot(load_scene(scene or DEFAULT_SCENE), out, point)}")
+
+
 @app.command("timeline")
 def timeline_cmd(
     session: Annotated[Path, typer.Argument(help="Session file (MCAP).")],

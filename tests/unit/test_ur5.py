@@ -4,6 +4,7 @@ the ur_rtde-shaped simulation's limits."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,3 +104,16 @@ def test_tcp_pose_is_the_prop_centre_in_the_base_frame(sim: SimUR5) -> None:
     sim._apply()
     x, y, z, *_ = sim.getActualTCPPose()
     assert np.allclose((x, y, z), SCENE.point(11).position, atol=1e-6)  # base at the scene origin
+
+
+def test_snapshot_renders_the_scene_headless(tmp_path: Path) -> None:
+    from PIL import Image
+
+    from services.executor.snapshot import snapshot
+
+    out = snapshot(SCENE, tmp_path / "scene.png", point=2, size=(160, 120))
+    pixels = np.asarray(Image.open(out))
+    assert pixels.shape == (120, 160, 3)
+    red = (pixels[:, :, 0] > 150) & (pixels[:, :, 1] < 140)
+    green = (pixels[:, :, 1] > 150) & (pixels[:, :, 0] < 120)
+    assert red.sum() > 50 and green.sum() > 3  # the human sphere and the interaction points show
