@@ -1,7 +1,8 @@
 """``hapticflow snapshot``: the scene rendered headless to a PNG (pybullet's TinyRenderer).
 
-The UR5 with its prop presenting a chosen point, the interaction points (green), the safe points
-(blue), the partition plane (its outline, dark grey) and the human sphere (red), seen from above the person's side.
+The UR5 with its prop presenting a chosen point, the interaction points (green), the safe
+points (blue), the partition plane (its outline, dark grey) and the human sphere (red), seen
+from above, beside the plane.
 """
 
 from __future__ import annotations
