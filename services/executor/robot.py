@@ -10,6 +10,7 @@ than the joint speed limit, and ``moveJ`` plays a synchronised trapezoid to q.
 
 from __future__ import annotations
 
+import functools
 import math
 import tempfile
 from pathlib import Path
@@ -55,12 +56,16 @@ def base_transform(scene: Scene) -> np.ndarray:
     return ur5.pose(scene.robot.position, np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
 
 
+@functools.lru_cache(maxsize=8)
+def _scene_to_base(scene: Scene) -> np.ndarray:
+    return np.linalg.inv(base_transform(scene))
+
+
 def presentation_pose(scene: Scene, position: tuple[float, float, float]) -> np.ndarray:
     """The flange pose (robot base frame) that puts the prop's centre at ``position`` (scene
     frame): flange z towards the point's azimuth from the base, ``prop_tilt_deg`` below horizontal,
     flange x in the vertical plane through it."""
-    base = base_transform(scene)
-    local = np.linalg.inv(base) @ np.array([*position, 1.0])
+    local = _scene_to_base(scene) @ np.array([*position, 1.0])
     phi = math.atan2(local[1], local[0])
     beta = math.radians(scene.prop_tilt_deg)
     z = np.array([math.cos(phi) * math.cos(beta), math.sin(phi) * math.cos(beta), -math.sin(beta)])

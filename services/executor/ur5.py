@@ -46,6 +46,22 @@ def forward(q: np.ndarray | tuple[float, ...]) -> np.ndarray:
     return t
 
 
+def forward_many(q: np.ndarray) -> np.ndarray:
+    """``forward`` for N configurations at once: (N, 6) → (N, 4, 4)."""
+    q = np.atleast_2d(q)
+    t = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
+    for i in range(6):
+        ct, st = np.cos(q[:, i]), np.sin(q[:, i])
+        ca, sa = math.cos(ALPHA[i]), math.sin(ALPHA[i])
+        row = np.zeros((len(q), 4, 4))
+        row[:, 0, 0], row[:, 0, 1], row[:, 0, 2], row[:, 0, 3] = ct, -st * ca, st * sa, A[i] * ct
+        row[:, 1, 0], row[:, 1, 1], row[:, 1, 2], row[:, 1, 3] = st, ct * ca, -ct * sa, A[i] * st
+        row[:, 2, 1], row[:, 2, 2], row[:, 2, 3] = sa, ca, D[i]
+        row[:, 3, 3] = 1.0
+        t = t @ row
+    return t
+
+
 def pose(position: tuple[float, float, float] | np.ndarray, rotation: np.ndarray) -> np.ndarray:
     t = np.eye(4)
     t[:3, :3] = rotation
@@ -58,19 +74,16 @@ def inverse(target: np.ndarray, near: np.ndarray) -> np.ndarray | None:
     within π of it, then kept inside the ±2π limits); None if the pose is out of reach."""
     from ur_analytic_ik import ur5  # the exact closed form, CB3 parameters
 
-    best: np.ndarray | None = None
-    best_cost = math.inf
-    for solution in ur5.inverse_kinematics(np.ascontiguousarray(target, dtype=float)):
-        q = np.asarray(solution, dtype=float)
-        if not np.all(np.isfinite(q)):
-            continue
-        q = near + (q - near + math.pi) % (2 * math.pi) - math.pi  # the nearest turn of each joint
-        if np.any(np.abs(q) > JOINT_LIMIT_RAD):
-            q = np.where(np.abs(q) > JOINT_LIMIT_RAD, q - np.sign(q) * 2 * math.pi, q)
-        cost = float(np.max(np.abs(q - near)))
-        if cost < best_cost:
-            best, best_cost = q, cost
-    return best
+    solutions = ur5.inverse_kinematics(np.ascontiguousarray(target, dtype=float))
+    if not solutions:
+        return None
+    q = np.array(solutions, dtype=float)
+    q = q[np.isfinite(q).all(axis=1)]
+    if len(q) == 0:
+        return None
+    q = near + (q - near + math.pi) % (2 * math.pi) - math.pi  # the nearest turn of each joint
+    q = np.where(np.abs(q) > JOINT_LIMIT_RAD, q - np.sign(q) * 2 * math.pi, q)  # back inside ±2π
+    return q[int(np.argmin(np.abs(q - near).max(axis=1)))]
 
 
 def _rpy_of_z_to(direction: np.ndarray) -> tuple[float, float, float]:

@@ -1,0 +1,288 @@
+"""The trajectory library: a time-parameterised joint trajectory for every ordered pair of points.
+
+Built before the run, as the paper's were (§IV-D), and cached on disk (rebuilt when the scene or
+the limits change). Each segment carries the prop along the straight line between the two points
+(IK at every 2 cm, each solution nearest the last: no flips), or, where that line leaves the
+reach, along the straight joint-space path between the points' configurations (one elbow branch
+for all, ``robot.point_configurations``); it is checked along the way for self-collision and
+clearance from the human sphere, and time-parameterised with toppra (time-optimal under
+constraints) so that:
+
+- the TCP (the prop's centre) moves at most Vm = 0.4 m/s when both ends lie on the robot's side of
+  the partition plane, at most Vr = 0.25 m/s otherwise (Table 3's velocity modulation);
+- every joint stays within the UR5's 180°/s and the acceleration limit.
+
+The TCP speed bound is given to toppra as a joint velocity limit that varies along the path:
+|q̇ᵢ| ≤ V·|q′ᵢ(s)|/|p′(s)| for every joint is exactly ṡ ≤ V/|p′(s)|.
+Pairs that cannot be made safe are kept, by name, in ``Library.unsafe``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from schemas.scene import Scene
+from services.executor import ur5
+from services.executor.robot import CONTROL_HZ, SimUR5, point_configurations, presentation_pose
+
+LIBRARY_VERSION = 2
+
+
+@dataclass(frozen=True)
+class Limits:
+    vm_m_s: float = 0.4  # TCP speed, both ends on the robot's side (Table 3)
+    vr_m_s: float = 0.25  # TCP speed otherwise (Table 3)
+    joint_speed_rad_s: float = ur5.JOINT_SPEED_RAD_S
+    joint_accel_rad_s2: float = 2.5
+    min_clearance_m: float = 0.05  # robot (prop included) to the human sphere's surface
+    check_step_m: float = 0.005  # TCP travel between collision checks along a path
+
+
+@dataclass(frozen=True)
+class Segment:
+    start: int
+    end: int
+    speed_limit_m_s: float
+    t: np.ndarray  # sample times at 125 Hz, s (last = duration)
+    q: np.ndarray  # joint positions at those times, rad
+    min_clearance_m: float
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+
+@dataclass
+class Library:
+    segments: dict[tuple[int, int], Segment]
+    unsafe: dict[tuple[int, int], str]
+    configurations: dict[int, np.ndarray]
+
+    def segment(self, start: int, end: int) -> Segment:
+        try:
+            return self.segments[(start, end)]
+        except KeyError:
+            why = self.unsafe.get((start, end), "no such points")
+            raise KeyError(f"no trajectory {start}→{end}: {why}") from None
+
+
+def robot_side(scene: Scene, point: int) -> bool:
+    """True if the point lies on the robot's side of the partition plane (or on it: safe points)."""
+    d = scene.partition.signed_distance(scene.point(point).position)
+    return d >= -scene.safe_plane_tolerance_m
+
+
+def tcp_position(scene: Scene, q: np.ndarray) -> np.ndarray:
+    """Prop centre in the robot base frame."""
+    return (ur5.forward(q) @ np.array([*scene.prop_offset, 1.0]))[:3]
+
+
+def tcp_positions(scene: Scene, q: np.ndarray) -> np.ndarray:
+    """Prop centres for (N, 6) configurations, (N, 3)."""
+    return (ur5.forward_many(q) @ np.array([*scene.prop_offset, 1.0]))[:, :3]
+
+
+def cartesian_path(
+    scene: Scene, qa: np.ndarray, pa: np.ndarray, pb: np.ndarray, steps: int
+) -> np.ndarray | None:
+    """Joint waypoints carrying the prop along the straight line pa → pb (scene frame), each the
+    IK solution nearest the one before (no flips); None if some point of the line is out of reach."""
+    waypoints = [qa]
+    for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
+        q = ur5.inverse(presentation_pose(scene, tuple(pa + s * (pb - pa))), waypoints[-1])
+        if q is None or np.max(np.abs(q - waypoints[-1])) > 0.5:  # a jump: a singularity on the way
+            return None
+        waypoints.append(q)
+    return np.array(waypoints)
+
+
+def _via(
+    scene: Scene,
+    qa: np.ndarray,
+    pa: np.ndarray,
+    pb: np.ndarray,
+    via: int,
+    configurations: dict[int, np.ndarray],
+) -> np.ndarray | None:
+    """Two prop lines, pa → safe point ``via`` → pb."""
+    pv = np.array(scene.point(via).position)
+    first = cartesian_path(scene, qa, pa, pv, max(4, math.ceil(float(np.linalg.norm(pv - pa)) / 0.02)))
+    if first is None:
+        return None
+    second = cartesian_path(
+        scene, first[-1], pv, pb, max(4, math.ceil(float(np.linalg.norm(pb - pv)) / 0.02))
+    )
+    return None if second is None else np.vstack([first, second[1:]])
+
+
+def _parameterise(
+    scene: Scene, waypoints: np.ndarray, speed: float, limits: Limits
+) -> tuple[np.ndarray, np.ndarray]:
+    import toppra
+    import toppra.algorithm as algorithm
+    import toppra.constraint as constraint
+
+    toppra.setup_logging("WARNING")
+    ss = np.linspace(0.0, 1.0, len(waypoints))
+    path = toppra.SplineInterpolator(ss, waypoints)
+    grid = np.linspace(0.0, 1.0, 201)
+    tcp = tcp_positions(scene, np.asarray(path(grid)))
+    dp_ds = np.linalg.norm(np.gradient(tcp, grid, axis=0), axis=1)
+
+    def joint_limits(s: float) -> np.ndarray:
+        # ṡ ≤ V/|p′(s)| written as |q̇ᵢ| = |q′ᵢ(s)|·ṡ ≤ |q′ᵢ(s)|·V/|p′(s)| for every joint
+        tcp_bound = speed / max(float(np.interp(s, grid, dp_ds)), 1e-9)
+        dq = np.abs(path(np.array([s]), 1)[0])
+        upper = np.minimum(limits.joint_speed_rad_s, np.maximum(dq, 1e-12) * tcp_bound)
+        return np.column_stack([-upper, upper])
+
+    instance = algorithm.TOPPRA(
+        [
+            constraint.JointVelocityConstraintVarying(joint_limits),
+            constraint.JointAccelerationConstraint(np.full(6, limits.joint_accel_rad_s2)),
+        ],
+        path,
+        gridpoints=grid,
+        parametrizer="ParametrizeConstAccel",
+    )
+    trajectory = instance.compute_trajectory(0.0, 0.0)
+    if trajectory is None:
+        raise RuntimeError("toppra found no parameterisation")
+    duration = float(trajectory.duration)
+    t = np.append(np.arange(0.0, duration, 1.0 / CONTROL_HZ), duration)
+    return t, np.asarray(trajectory(t))
+
+
+def peak_tcp_speed(scene: Scene, t: np.ndarray, q: np.ndarray, rate_hz: float = 1000.0) -> float:
+    """Largest TCP speed of a sampled trajectory, resampled at ``rate_hz`` (linear in joints)."""
+    fine = np.arange(0.0, t[-1], 1.0 / rate_hz)
+    joints = np.column_stack([np.interp(fine, t, q[:, j]) for j in range(6)])
+    tcp = tcp_positions(scene, joints)
+    return float((np.linalg.norm(np.diff(tcp, axis=0), axis=1) * rate_hz).max()) if len(fine) > 1 else 0.0
+
+
+def time_parameterise(
+    scene: Scene, waypoints: np.ndarray, speed: float, limits: Limits
+) -> tuple[np.ndarray, np.ndarray]:
+    """``_parameterise``, checked at 1 kHz: toppra holds the bounds at its grid points and may pass
+    them by ~2 % between; a segment that does is redone with its bound lowered by the excess."""
+    target = speed
+    for _ in range(5):
+        t, q = _parameterise(scene, waypoints, target, limits)
+        peak = peak_tcp_speed(scene, t, q)
+        if peak <= speed:
+            return t, q
+        target *= 0.995 * speed / peak
+    raise RuntimeError(f"could not keep the TCP under {speed} m/s (peak {peak:.4f})")
+
+
+def _path_check(sim: SimUR5, scene: Scene, waypoints: np.ndarray, limits: Limits) -> tuple[float, bool]:
+    """Smallest human clearance along the path (joint-linear between waypoints, checked every
+    ``check_step_m`` of TCP travel), and whether it self-collides (checked at the waypoints, 2 cm
+    apart: a self-collision check costs ~30 clearance checks)."""
+    clearance, collides = math.inf, False
+    for qa, qb in itertools.pairwise(waypoints):
+        length = float(np.linalg.norm(tcp_position(scene, qb) - tcp_position(scene, qa)))
+        for s in np.linspace(0.0, 1.0, max(1, math.ceil(length / limits.check_step_m)) + 1):
+            sim.q = qa + s * (qb - qa)
+            sim._apply()
+            clearance = min(clearance, sim.human_clearance_m())
+        collides = collides or sim.self_collision()  # at qb
+        if collides or clearance < limits.min_clearance_m:
+            break  # the path is refused either way
+    return clearance, collides
+
+
+def build(scene: Scene, limits: Limits = Limits()) -> Library:
+    configurations = point_configurations(scene)
+    sim = SimUR5(scene)
+    segments: dict[tuple[int, int], Segment] = {}
+    unsafe: dict[tuple[int, int], str] = {}
+    try:
+        ids = sorted(configurations)
+        for a in ids:
+            for b in ids:
+                if a == b:
+                    continue
+                qa, qb = configurations[a], configurations[b]
+                pa, pb = np.array(scene.point(a).position), np.array(scene.point(b).position)
+                steps = max(4, math.ceil(float(np.linalg.norm(pb - pa)) / 0.02))
+                # the prop on a straight line first; the straight joint path if that is out of reach
+                # or too close to the person; then two straight lines by way of a safe point
+                candidates = [cartesian_path(scene, qa, pa, pb, steps), np.linspace(qa, qb, steps + 1)]
+                candidates += [_via(scene, qa, pa, pb, sp.id, configurations) for sp in scene.safe]
+                reasons = []
+                for waypoints in candidates:
+                    if waypoints is None:
+                        reasons.append("the straight prop line leaves the reach")
+                        continue
+                    clearance, collides = _path_check(sim, scene, waypoints, limits)
+                    if collides:
+                        reasons.append("self-collision on the way")
+                    elif clearance < limits.min_clearance_m:
+                        reasons.append(
+                            f"{clearance:.3f} m from the human sphere (< {limits.min_clearance_m} m)"
+                        )
+                    else:
+                        speed = (
+                            limits.vm_m_s if robot_side(scene, a) and robot_side(scene, b) else limits.vr_m_s
+                        )
+                        t, q = time_parameterise(scene, waypoints, speed, limits)
+                        segments[(a, b)] = Segment(a, b, speed, t, q, clearance)
+                        break
+                else:
+                    unsafe[(a, b)] = "; ".join(reasons)
+    finally:
+        sim.close()
+    return Library(segments, unsafe, configurations)
+
+
+def cache_key(scene: Scene, limits: Limits) -> str:
+    text = json.dumps([LIBRARY_VERSION, scene.model_dump(mode="json"), asdict(limits)], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def load_or_build(scene: Scene, cache_dir: Path, limits: Limits = Limits()) -> Library:
+    """The library from ``cache_dir`` if it was built for this scene and these limits, else built
+    and saved there."""
+    path = cache_dir / f"trajectories-{cache_key(scene, limits)}.npz"
+    if path.exists():
+        return _load(path)
+    library = build(scene, limits)
+    _save(library, path)
+    return library
+
+
+def _save(library: Library, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays: dict[str, np.ndarray] = {}
+    segments = []
+    for (a, b), seg in library.segments.items():
+        arrays[f"t_{a}_{b}"], arrays[f"q_{a}_{b}"] = seg.t, seg.q
+        segments.append([a, b, seg.speed_limit_m_s, seg.min_clearance_m])
+    for point, q in library.configurations.items():
+        arrays[f"config_{point}"] = q
+    meta = {"unsafe": [[a, b, why] for (a, b), why in library.unsafe.items()], "segments": segments}
+    arrays["meta"] = np.array(json.dumps(meta))
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, allow_pickle=False, **arrays)
+    tmp.replace(path)
+
+
+def _load(path: Path) -> Library:
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+        segments = {
+            (a, b): Segment(a, b, speed, data[f"t_{a}_{b}"], data[f"q_{a}_{b}"], clearance)
+            for a, b, speed, clearance in meta["segments"]
+        }
+        configurations = {int(k.split("_")[1]): data[k] for k in data.files if k.startswith("config_")}
+    unsafe = {(a, b): why for a, b, why in meta["unsafe"]}
+    return Library(segments, unsafe, configurations)

@@ -1,0 +1,79 @@
+"""The trajectory library: every ordered pair, every limit held at 1 kHz, clearance, the cache."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from schemas.scene import load_scene
+from services.executor import ur5
+from services.executor.library import Library, Limits, load_or_build, peak_tcp_speed, robot_side
+from services.executor.robot import SimUR5
+from services.stack import REPO
+
+pytestmark = pytest.mark.unit
+SCENE = load_scene()
+CACHE = REPO / "run" / "cache"  # shared with the executor: built once per clone (~1.5 min)
+
+
+@pytest.fixture(scope="module")
+def library() -> Library:
+    return load_or_build(SCENE, CACHE)
+
+
+def test_every_ordered_pair_has_a_trajectory_or_is_named_unsafe(library: Library) -> None:
+    ids = [p.id for p in SCENE.points]
+    pairs = {(a, b) for a in ids for b in ids if a != b}
+    assert set(library.segments) | set(library.unsafe) == pairs
+    assert not set(library.segments) & set(library.unsafe)
+    assert library.unsafe == {}, library.unsafe  # with this scene every pair can be made safe
+
+
+def test_segments_run_between_the_point_configurations_from_rest_to_rest(library: Library) -> None:
+    for (a, b), seg in library.segments.items():
+        assert np.allclose(seg.q[0], library.configurations[a], atol=1e-9)
+        assert np.allclose(seg.q[-1], library.configurations[b], atol=1e-9)
+        assert np.abs(seg.q[1] - seg.q[0]).max() < 1e-3 and np.abs(seg.q[-1] - seg.q[-2]).max() < 1e-3
+
+
+def test_zone_speeds_and_joint_limits_hold_at_1_khz(library: Library) -> None:
+    for (a, b), seg in library.segments.items():
+        zone = Limits().vm_m_s if robot_side(SCENE, a) and robot_side(SCENE, b) else Limits().vr_m_s
+        assert seg.speed_limit_m_s == zone
+        assert peak_tcp_speed(SCENE, seg.t, seg.q, 1000.0) <= zone + 1e-9, (a, b)
+        fine = np.arange(0.0, seg.duration_s, 0.001)
+        joints = np.column_stack([np.interp(fine, seg.t, seg.q[:, j]) for j in range(6)])
+        assert (np.abs(np.diff(joints, axis=0)) * 1000).max() <= ur5.JOINT_SPEED_RAD_S + 1e-9
+        assert np.abs(joints).max() <= ur5.JOINT_LIMIT_RAD
+
+
+@pytest.mark.parametrize("pair", [(2, 12), (12, 11), (2, 24), (24, 11), (1, 16), (18, 5)])
+def test_clearance_from_the_human_sphere_holds_at_1_khz_in_simulation(
+    library: Library, pair: tuple[int, int]
+) -> None:
+    seg = library.segment(*pair)
+    sim = SimUR5(SCENE)
+    try:
+        fine = np.arange(0.0, seg.duration_s, 0.001)
+        for row in np.column_stack([np.interp(fine, seg.t, seg.q[:, j]) for j in range(6)]):
+            sim.q = row
+            sim._apply()
+            assert sim.human_clearance_m() >= Limits().min_clearance_m
+    finally:
+        sim.close()
+
+
+def test_the_cache_is_reused_and_keyed_by_scene(library: Library, tmp_path: Path) -> None:
+    started = time.monotonic()
+    again = load_or_build(SCENE, CACHE)
+    assert time.monotonic() - started < 5
+    assert {k: s.duration_s for k, s in again.segments.items()} == {
+        k: s.duration_s for k, s in library.segments.items()
+    }
+    from services.executor.library import cache_key
+
+    moved = SCENE.model_copy(update={"prop_tilt_deg": 55.0})
+    assert cache_key(moved, Limits()) != cache_key(SCENE, Limits())
