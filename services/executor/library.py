@@ -32,7 +32,7 @@ from schemas.scene import Scene
 from services.executor import ur5
 from services.executor.robot import CONTROL_HZ, SimUR5, point_configurations, presentation_pose
 
-LIBRARY_VERSION = 2
+LIBRARY_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ class Limits:
 
 @dataclass(frozen=True)
 class Segment:
-    start: int
+    start: int | None  # None: planned online from where the robot stood between points
     end: int
     speed_limit_m_s: float
     t: np.ndarray  # sample times at 125 Hz, s (last = duration)
@@ -75,8 +75,7 @@ class Library:
 
 def robot_side(scene: Scene, point: int) -> bool:
     """True if the point lies on the robot's side of the partition plane (or on it: safe points)."""
-    d = scene.partition.signed_distance(scene.point(point).position)
-    return d >= -scene.safe_plane_tolerance_m
+    return scene.partition.signed_distance(scene.point(point).position) >= -scene.safe_plane_tolerance_m
 
 
 def tcp_position(scene: Scene, q: np.ndarray) -> np.ndarray:
@@ -200,6 +199,50 @@ def _path_check(sim: SimUR5, scene: Scene, waypoints: np.ndarray, limits: Limits
     return clearance, collides
 
 
+def plan(
+    scene: Scene,
+    sim: SimUR5,
+    qa: np.ndarray,
+    pa: np.ndarray,
+    end: int,
+    configurations: dict[int, np.ndarray],
+    speed: float,
+    limits: Limits,
+) -> tuple[np.ndarray, np.ndarray, float] | str:
+    """A safe trajectory (t, q, clearance) from configuration ``qa`` (prop at ``pa``) to point
+    ``end``, or why there is none. Tried in order: the prop on a straight line; the straight joint
+    path; two prop lines by way of each safe point."""
+    qb, pb = configurations[end], np.array(scene.point(end).position)
+    steps = max(4, math.ceil(float(np.linalg.norm(pb - pa)) / 0.02))
+    candidates = itertools.chain(
+        (cartesian_path(scene, qa, pa, pb, steps), np.linspace(qa, qb, steps + 1)),
+        (_via(scene, qa, pa, pb, sp.id, configurations) for sp in scene.safe if sp.id != end),
+    )
+    reasons = []
+    for waypoints in candidates:
+        if waypoints is None or not np.allclose(waypoints[-1], qb, atol=1e-6):
+            reasons.append("the straight prop line leaves the reach")
+            continue
+        clearance, collides = _path_check(sim, scene, waypoints, limits)
+        if collides:
+            reasons.append("self-collision on the way")
+        elif clearance < limits.min_clearance_m:
+            reasons.append(f"{clearance:.3f} m from the human sphere (< {limits.min_clearance_m} m)")
+        else:
+            t, q = time_parameterise(scene, waypoints, speed, limits)
+            return t, q, clearance
+    return "; ".join(reasons)
+
+
+def zone_speed(
+    scene: Scene, a: tuple[float, float, float], b: tuple[float, float, float], limits: Limits
+) -> float:
+    """Vm when both ends lie on the robot's side of the partition plane (or on it), else Vr."""
+    tol = scene.safe_plane_tolerance_m
+    robot = all(scene.partition.signed_distance(p) >= -tol for p in (a, b))
+    return limits.vm_m_s if robot else limits.vr_m_s
+
+
 def build(scene: Scene, limits: Limits = Limits()) -> Library:
     configurations = point_configurations(scene)
     sim = SimUR5(scene)
@@ -211,34 +254,13 @@ def build(scene: Scene, limits: Limits = Limits()) -> Library:
             for b in ids:
                 if a == b:
                     continue
-                qa, qb = configurations[a], configurations[b]
-                pa, pb = np.array(scene.point(a).position), np.array(scene.point(b).position)
-                steps = max(4, math.ceil(float(np.linalg.norm(pb - pa)) / 0.02))
-                # the prop on a straight line first; the straight joint path if that is out of reach
-                # or too close to the person; then two straight lines by way of a safe point
-                candidates = [cartesian_path(scene, qa, pa, pb, steps), np.linspace(qa, qb, steps + 1)]
-                candidates += [_via(scene, qa, pa, pb, sp.id, configurations) for sp in scene.safe]
-                reasons = []
-                for waypoints in candidates:
-                    if waypoints is None:
-                        reasons.append("the straight prop line leaves the reach")
-                        continue
-                    clearance, collides = _path_check(sim, scene, waypoints, limits)
-                    if collides:
-                        reasons.append("self-collision on the way")
-                    elif clearance < limits.min_clearance_m:
-                        reasons.append(
-                            f"{clearance:.3f} m from the human sphere (< {limits.min_clearance_m} m)"
-                        )
-                    else:
-                        speed = (
-                            limits.vm_m_s if robot_side(scene, a) and robot_side(scene, b) else limits.vr_m_s
-                        )
-                        t, q = time_parameterise(scene, waypoints, speed, limits)
-                        segments[(a, b)] = Segment(a, b, speed, t, q, clearance)
-                        break
+                pa, pb = scene.point(a).position, scene.point(b).position
+                speed = zone_speed(scene, pa, pb, limits)
+                found = plan(scene, sim, configurations[a], np.array(pa), b, configurations, speed, limits)
+                if isinstance(found, str):
+                    unsafe[(a, b)] = found
                 else:
-                    unsafe[(a, b)] = "; ".join(reasons)
+                    segments[(a, b)] = Segment(a, b, speed, *found)
     finally:
         sim.close()
     return Library(segments, unsafe, configurations)

@@ -1,0 +1,204 @@
+"""Executor core on the UR5: library trajectories played at 125 Hz, advanced to each frame's stamp.
+
+Mode ``complete`` is the paper's (§IV-D, §VI-A.2): the segment being executed finishes, then the
+robot goes to the latest target; targets that came and went meanwhile are dropped. Time is the
+frames' session time: ``step(stamp, target)`` runs the 125 Hz control loop (``servoJ`` on the
+robot interface) up to ``stamp``, so an accelerated replay moves the robot exactly as real time.
+Safety that no message can switch off: a gap in targets longer than ``stale_timeout_s`` is not
+bridged by motion (the robot stops and holds until a fresh target); a control period that would
+bring any part of the robot within ``min_clearance_m`` of the human sphere is not taken (a
+protective stop, said on the event stream; motion resumes only toward a new target).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from schemas.messages import Vec3
+from schemas.scene import Scene
+from services.executor.core import Event
+from services.executor.library import Library, Limits, Segment, plan, zone_speed
+from services.executor.robot import CONTROL_HZ, SimUR5
+
+PERIOD_S = 1.0 / CONTROL_HZ
+
+
+@dataclass(frozen=True)
+class UR5Snapshot:
+    prop: Vec3
+    joints: tuple[float, ...]
+    joint_velocities: tuple[float, ...]
+    tcp_pose: tuple[float, ...]  # x, y, z, rx, ry, rz in the robot base frame (UR's convention)
+    moving: bool
+    segment_from: int | None
+    segment_to: int | None
+    target: int | None
+    human_distance_m: float
+    events: tuple[Event, ...] = field(default_factory=tuple)
+
+
+class UR5Executor:
+    name = "ur5-pybullet"
+
+    def __init__(
+        self,
+        scene: Scene,
+        library: Library,
+        mode: Literal["complete"] = "complete",
+        stale_timeout_s: float = 0.5,
+        limits: Limits | None = None,
+    ) -> None:
+        self.scene = scene
+        self.library = library
+        self.mode = mode
+        self.stale_timeout_s = stale_timeout_s
+        self.limits = limits or Limits()
+        self.min_clearance_m = self.limits.min_clearance_m
+        self.robot: SimUR5 | None = None
+        self.planner: SimUR5 | None = None  # a second world to check paths planned online
+        self.at_point: int | None = None
+        self.segment: Segment | None = None
+        self.segment_t = 0.0  # time into the segment, s
+        self.latest: int | None = None
+        self.clock: float | None = None  # session time the simulation has reached
+        self.last_target_stamp: float | None = None
+        self.holding = False
+        self.stopped = False  # a protective stop: no motion until a new target
+
+    def step(self, stamp: float, target: int) -> UR5Snapshot:
+        if target not in self.library.configurations:
+            raise ValueError(f"target {target} is not a point of the scene")
+        events: list[Event] = []
+        if self.robot is None:  # the robot starts where it is first sent
+            self.robot = SimUR5(self.scene, self.library.configurations[target])
+            self.at_point, self.clock, self.last_target_stamp = target, stamp, stamp
+        assert self.clock is not None and self.last_target_stamp is not None
+        if stamp < self.clock:
+            raise ValueError(f"stamp {stamp} before the previous {self.clock}")
+        if stamp - self.last_target_stamp > self.stale_timeout_s:
+            # the robot went on until the last target went stale, then stopped; the rest of the
+            # interval is not bridged by motion
+            self._advance(self.last_target_stamp + self.stale_timeout_s, events)
+            if not self.holding:
+                events.append(Event("hold", self.at_point, self.latest, "target stale: holding"))
+            self._halt()
+            events.append(Event("resume", self.at_point, target, "fresh target"))
+            self.clock = stamp
+        self.holding = False
+        if target != self.latest:
+            self.stopped = False  # a new target lifts a protective stop
+        self.latest, self.last_target_stamp = target, stamp
+        self._advance(stamp, events)
+        self._start_if_idle(events)
+        return self._snapshot(events)
+
+    def _advance(self, until: float, events: list[Event]) -> None:
+        """Run the 125 Hz control loop up to session time ``until``."""
+        assert self.clock is not None
+        while self.clock + PERIOD_S <= until + 1e-12:
+            self._control_period(events)
+            self.clock += PERIOD_S
+
+    def hold_if_stale(self, now_stamp: float) -> tuple[Event, ...]:
+        """Called between targets: past the timeout the robot stops and holds."""
+        if self.robot is None or self.last_target_stamp is None or self.holding:
+            return ()
+        if now_stamp - self.last_target_stamp <= self.stale_timeout_s:
+            return ()
+        self._advance(self.last_target_stamp + self.stale_timeout_s, [])
+        self._halt()
+        self.holding = True
+        return (Event("hold", self.at_point, self.latest, "target stale: holding"),)
+
+    def close(self) -> None:
+        for sim in (self.robot, self.planner):
+            if sim is not None:
+                sim.close()
+
+    # -- internals ------------------------------------------------------------------------------
+
+    def _start_if_idle(self, events: list[Event]) -> None:
+        if self.segment is not None or self.stopped or self.latest is None or self.latest == self.at_point:
+            return
+        if self.at_point is not None:
+            self.segment = self.library.segment(self.at_point, self.latest)
+        else:  # stopped between points: a path from here, planned and checked as the library's are
+            self.segment = self._plan_from_here(self.latest)
+            if self.segment is None:
+                self.stopped = True
+                events.append(Event("hold", None, self.latest, f"no safe path from here to {self.latest}"))
+                return
+        self.segment_t = 0.0
+        events.append(Event("segment_start", self.at_point, self.latest))
+        self.at_point = None
+
+    def _plan_from_here(self, end: int) -> Segment | None:
+        assert self.robot is not None
+        if self.planner is None:
+            self.planner = SimUR5(self.scene)
+        here = self.robot.prop_position()
+        point = self.scene.point(end).position
+        speed = zone_speed(self.scene, (float(here[0]), float(here[1]), float(here[2])), point, self.limits)
+        q = np.array(self.robot.getActualQ())
+        found = plan(self.scene, self.planner, q, here, end, self.library.configurations, speed, self.limits)
+        return None if isinstance(found, str) else Segment(None, end, speed, *found)
+
+    def _control_period(self, events: list[Event]) -> None:
+        assert self.robot is not None
+        self._start_if_idle(events)
+        segment = self.segment
+        if segment is None or self.stopped:
+            self.robot.servoJ(self.robot.getActualQ(), time=PERIOD_S)  # at rest
+            return
+        t = min(self.segment_t + PERIOD_S, segment.duration_s)
+        q = [float(np.interp(t, segment.t, segment.q[:, j])) for j in range(6)]
+        before = self.robot.getActualQ()
+        self.robot.servoJ(q, time=PERIOD_S)
+        if self.robot.human_clearance_m() < self.min_clearance_m:
+            self.robot.q = np.array(before)  # the period is not taken
+            self.robot.qd = np.zeros(6)
+            self.robot.servoJ(before, time=PERIOD_S)
+            self.segment, self.stopped = None, True
+            events.append(
+                Event(
+                    "protective_stop",
+                    segment.start,
+                    segment.end,
+                    f"within {self.min_clearance_m} m of the person",
+                )
+            )
+            return
+        self.segment_t = t
+        if t >= segment.duration_s:
+            events.append(Event("arrived", segment.start, segment.end))
+            self.at_point, self.segment = segment.end, None
+            self.robot.qd = np.zeros(6)
+
+    def _halt(self) -> None:
+        """Decelerate to rest where the robot is; a fresh target then moves it by a path planned
+        from there (the interrupted segment is not resumed)."""
+        assert self.robot is not None
+        if self.segment is not None:
+            self.robot.stopJ()
+            self.segment = None
+
+    def _snapshot(self, events: list[Event]) -> UR5Snapshot:
+        assert self.robot is not None
+        prop = self.robot.prop_position()
+        seg = self.segment
+        return UR5Snapshot(
+            prop=(float(prop[0]), float(prop[1]), float(prop[2])),
+            joints=tuple(self.robot.getActualQ()),
+            joint_velocities=tuple(self.robot.getActualQd()),
+            tcp_pose=tuple(self.robot.getActualTCPPose()),
+            moving=seg is not None and not self.stopped,
+            segment_from=seg.start if seg else None,
+            segment_to=seg.end if seg else None,
+            target=self.latest,
+            human_distance_m=float(math.dist(prop, self.scene.human.centre) - self.scene.human.radius),
+            events=tuple(events),
+        )

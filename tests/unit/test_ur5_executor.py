@@ -1,0 +1,97 @@
+"""The UR5 executor core: the paper's `complete` semantics, time from the stamps, stale targets,
+protective stop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas.scene import load_scene
+from services.executor.library import Library, load_or_build
+from services.executor.ur5_core import PERIOD_S, UR5Executor
+from services.stack import REPO
+
+pytestmark = pytest.mark.unit
+SCENE = load_scene()
+FRAME_S = 1.0 / 34.0
+
+
+@pytest.fixture(scope="module")
+def library() -> Library:
+    return load_or_build(SCENE, REPO / "run" / "cache")
+
+
+def play(
+    executor: UR5Executor, targets: list[tuple[float, int]], until: float
+) -> list[tuple[float, str, int | None, int | None]]:
+    """Frames every 1/34 s; the target at each frame is the latest detection (STA-like input)."""
+    events = []
+    k, current = 0, targets[0][1]
+    pending = list(targets)
+    while k * FRAME_S <= until:
+        t = k * FRAME_S
+        while pending and pending[0][0] <= t:
+            current = pending.pop(0)[1]
+        snap = executor.step(t, current)
+        events += [(t, e.kind, e.point_from, e.point_to) for e in snap.events]
+        k += 1
+    return events
+
+
+def test_complete_finishes_the_segment_then_goes_to_the_latest_target(library: Library) -> None:
+    # the paper's §VI-A.2 STA detections on 2→11 (times in s): 12 at 6.3, 6, 8, 9, 10, then 11 at 7.63
+    detections = [(0.0, 2), (6.3, 12), (6.4, 6), (6.84, 8), (7.22, 9), (7.43, 10), (7.63, 11)]
+    executor = UR5Executor(SCENE, library)
+    events = play(executor, detections, 16.0)
+    starts = [(a, b) for _, kind, a, b in events if kind == "segment_start"]
+    assert starts == [(2, 12), (12, 11)]  # 6, 8, 9, 10 were dropped, as in the paper
+    arrivals = {b: t for t, kind, _, b in events if kind == "arrived"}
+    assert arrivals[12] == pytest.approx(6.3 + library.segment(2, 12).duration_s, abs=2 * FRAME_S)
+    assert arrivals[11] == pytest.approx(arrivals[12] + library.segment(12, 11).duration_s, abs=2 * FRAME_S)
+    executor.close()
+
+
+def test_the_motion_depends_on_the_stamps_not_on_how_often_they_come(library: Library) -> None:
+    every, sparse = UR5Executor(SCENE, library), UR5Executor(SCENE, library)
+    for k in range(0, 60):
+        snap = every.step(k * FRAME_S, 2 if k == 0 else 11)
+        if k % 3 == 0 or k == 59:
+            other = sparse.step(k * FRAME_S, 2 if k == 0 else 11)
+    assert np.allclose(snap.joints, other.joints, atol=1e-12)
+    every.close()
+    sparse.close()
+
+
+def test_a_stale_target_stops_the_robot_within_the_timeout(library: Library) -> None:
+    executor = UR5Executor(SCENE, library, stale_timeout_s=0.5)
+    executor.step(0.0, 2)
+    executor.step(FRAME_S, 11)  # starts 2→11 (a long segment)
+    reference = UR5Executor(SCENE, library, stale_timeout_s=10.0)
+    reference.step(0.0, 2)
+    reference.step(FRAME_S, 11)
+    stale = reference.step(FRAME_S + 0.5, 11)  # where it is when the target goes stale
+    snap = executor.step(3.0, 11)  # the next target comes 3 s later
+    kinds = [e.kind for e in snap.events]
+    assert kinds[:2] == ["hold", "resume"]
+    # it stopped at the timeout, decelerating from there (stopJ at 2 rad/s²: at most v²/2a further)
+    braking = np.abs(stale.joint_velocities).max() ** 2 / (2 * 2.0)
+    moved = np.abs(np.array(snap.joints) - np.array(stale.joints)).max()
+    assert moved <= braking * 1.01 + 1e-9
+    assert np.abs(np.array(reference.step(3.0, 11).joints) - np.array(stale.joints)).max() > 5 * braking
+    assert executor.hold_if_stale(3.0 + 0.6)[0].kind == "hold"
+    executor.close()
+    reference.close()
+
+
+def test_a_protective_stop_keeps_the_robot_out_of_the_clearance(library: Library) -> None:
+    executor = UR5Executor(SCENE, library)
+    executor.step(0.0, 12)
+    executor.min_clearance_m = 0.12  # point 12 itself is 0.104 m from the sphere: the way there is not
+    snap = executor.step(FRAME_S, 2)
+    executor.min_clearance_m = 0.2
+    snaps = [executor.step(FRAME_S * k, 2) for k in range(2, 20)]
+    kinds = [e.kind for s in [snap, *snaps] for e in s.events]
+    assert "protective_stop" in kinds
+    assert not snaps[-1].moving and np.allclose(snaps[-1].joint_velocities, 0.0)
+    assert PERIOD_S == pytest.approx(0.008)
+    executor.close()
