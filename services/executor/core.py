@@ -35,6 +35,9 @@ class RobotSnapshot:
     target: int | None
     human_distance_m: float
     events: tuple[Event, ...] = field(default_factory=tuple)
+    joints: tuple[float, ...] | None = None  # a jointed robot's: positions, rad
+    joint_velocities: tuple[float, ...] | None = None  # rad/s
+    tcp_pose: tuple[float, ...] | None = None  # x, y, z, rx, ry, rz in the robot base frame (UR's)
 
 
 class KinematicExecutor:

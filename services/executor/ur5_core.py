@@ -13,32 +13,16 @@ protective stop, said on the event stream; motion resumes only toward a new targ
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
-from schemas.messages import Vec3
 from schemas.scene import Scene
-from services.executor.core import Event
+from services.executor.core import Event, RobotSnapshot
 from services.executor.library import Library, Limits, Segment, plan, zone_speed
 from services.executor.robot import CONTROL_HZ, SimUR5
 
 PERIOD_S = 1.0 / CONTROL_HZ
-
-
-@dataclass(frozen=True)
-class UR5Snapshot:
-    prop: Vec3
-    joints: tuple[float, ...]
-    joint_velocities: tuple[float, ...]
-    tcp_pose: tuple[float, ...]  # x, y, z, rx, ry, rz in the robot base frame (UR's convention)
-    moving: bool
-    segment_from: int | None
-    segment_to: int | None
-    target: int | None
-    human_distance_m: float
-    events: tuple[Event, ...] = field(default_factory=tuple)
 
 
 class UR5Executor:
@@ -69,7 +53,7 @@ class UR5Executor:
         self.holding = False
         self.stopped = False  # a protective stop: no motion until a new target
 
-    def step(self, stamp: float, target: int) -> UR5Snapshot:
+    def step(self, stamp: float, target: int) -> RobotSnapshot:
         if target not in self.library.configurations:
             raise ValueError(f"target {target} is not a point of the scene")
         events: list[Event] = []
@@ -186,11 +170,11 @@ class UR5Executor:
             self.robot.stopJ()
             self.segment = None
 
-    def _snapshot(self, events: list[Event]) -> UR5Snapshot:
+    def _snapshot(self, events: list[Event]) -> RobotSnapshot:
         assert self.robot is not None
         prop = self.robot.prop_position()
         seg = self.segment
-        return UR5Snapshot(
+        return RobotSnapshot(
             prop=(float(prop[0]), float(prop[1]), float(prop[2])),
             joints=tuple(self.robot.getActualQ()),
             joint_velocities=tuple(self.robot.getActualQd()),
