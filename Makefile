@@ -7,7 +7,7 @@ HF_ENDPOINT ?= tcp/127.0.0.1:7447
 HF_BRIDGE_ARGS ?= --pacing realtime --loop
 export HF_ENDPOINT HF_BRIDGE_ARGS
 
-.PHONY: install up test test-unit lint typecheck schemas sessions clean
+.PHONY: install library up test test-unit lint typecheck schemas sessions clean
 
 install: $(STAMP)
 
@@ -17,13 +17,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-up: $(STAMP)
+library: $(STAMP)
+	$(BIN)/hapticflow library
+
+up: library
 	@mkdir -p run/logs run/recordings
 	@echo "hapticflow: router on $(HF_ENDPOINT); replaying sessions/ ($(HF_BRIDGE_ARGS)). Ctrl-C stops."
 	@echo "watch: $(BIN)/zenoh --connect $(HF_ENDPOINT) subscribe -k 'hri/**' --decoder hapticflow"
 	@$(BIN)/supervisord -c deploy/supervisor/hapticflow.conf
 
-test: $(STAMP)
+test: library
 	$(BIN)/python -m pytest
 
 test-unit: $(STAMP)

@@ -202,6 +202,18 @@ def bench_cells(
     typer.echo(write_json(bench(seconds, model, stamps), json_out))
 
 
+@app.command("library")
+def library_cmd(
+    scene: Annotated[Path | None, typer.Option(help="Scene TOML (default: the bundled cockpit).")] = None,
+    cache: Annotated[Path | None, typer.Option(help="Cache folder (default: run/cache).")] = None,
+) -> None:
+    """Build (or load from the cache) the executor's trajectory library and summarise it."""
+    from schemas.scene import DEFAULT_SCENE, load_scene
+    from services.executor.library import DEFAULT_CACHE, load_or_build, summary
+
+    typer.echo(summary(load_or_build(load_scene(scene or DEFAULT_SCENE), cache or DEFAULT_CACHE)))
+
+
 @app.command("snapshot")
 def snapshot_cmd(
     out: Annotated[Path, typer.Option("--out", help="PNG file to write.")],

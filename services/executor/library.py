@@ -33,6 +33,7 @@ from services.executor import ur5
 from services.executor.robot import CONTROL_HZ, SimUR5, point_configurations, presentation_pose
 
 LIBRARY_VERSION = 3
+DEFAULT_CACHE = Path(__file__).resolve().parents[2] / "run" / "cache"  # not in git; one build per clone
 
 
 @dataclass(frozen=True)
@@ -308,3 +309,23 @@ def _load(path: Path) -> Library:
         configurations = {int(k.split("_")[1]): data[k] for k in data.files if k.startswith("config_")}
     unsafe = {(a, b): why for a, b, why in meta["unsafe"]}
     return Library(segments, unsafe, configurations)
+
+
+def summary(
+    library: Library, pairs: tuple[tuple[int, int], ...] = ((2, 12), (12, 11), (2, 24), (24, 11))
+) -> str:
+    durations = np.array([seg.duration_s for seg in library.segments.values()])
+    lines = [
+        f"{len(library.segments)} segments, {len(library.unsafe)} unsafe; duration median"
+        f" {np.median(durations):.2f} s, max {durations.max():.2f} s; smallest clearance"
+        f" {min(seg.min_clearance_m for seg in library.segments.values()):.3f} m"
+    ]
+    lines += [f"unsafe {a}→{b}: {why}" for (a, b), why in sorted(library.unsafe.items())]
+    for a, b in pairs:
+        if (a, b) in library.segments:
+            seg = library.segments[(a, b)]
+            lines.append(
+                f"{a}→{b}: {seg.duration_s:.2f} s at ≤ {seg.speed_limit_m_s} m/s,"
+                f" clearance {seg.min_clearance_m:.3f} m"
+            )
+    return "\n".join(lines)
