@@ -32,7 +32,9 @@ from services.runtime.settings import ServiceSettings, settings_config
 class ExecutorSettings(ServiceSettings):
     model_config = settings_config("executor")
     executor: Literal["ur5", "kinematic"] = "ur5"
-    mode: Literal["complete"] = Field(default="complete", description="The paper's: finish, then go.")
+    mode: Literal["complete", "preempt"] = Field(
+        default="complete", description="complete: the paper's (finish, then go); preempt: replan at once."
+    )
     speed_m_s: float = Field(default=0.25, gt=0, le=0.4, description="Kinematic stand-in's speed.")
     stale_timeout_s: float = Field(default=0.5, gt=0)
     min_clearance_m: float = Field(default=Limits.min_clearance_m, gt=0, description="Robot to the person.")

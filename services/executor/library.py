@@ -235,6 +235,52 @@ def plan(
     return "; ".join(reasons)
 
 
+def online_segment(
+    scene: Scene,
+    sim: SimUR5,
+    q: np.ndarray,
+    qd: np.ndarray,
+    end: int,
+    configurations: dict[int, np.ndarray],
+    speed: float,
+    limits: Limits,
+    jerk_rad_s3: float = 40.0,
+) -> Segment | str:
+    """A jerk-limited trajectory (ruckig) from the current state (q, qd) to point ``end``, at rest
+    there, keeping the joint limits and the TCP under ``speed``; checked for clearance and
+    self-collision like the library's. Ruckig bounds joints, not the TCP: where the TCP would pass
+    ``speed``, the joint speed bound is lowered by the excess and the trajectory recomputed."""
+    from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+    qb = configurations[end]
+    bound = limits.joint_speed_rad_s
+    for _ in range(8):
+        otg, inp, trajectory = Ruckig(6), InputParameter(6), Trajectory(6)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = list(q), list(qd), [0.0] * 6
+        inp.target_position, inp.target_velocity, inp.target_acceleration = list(qb), [0.0] * 6, [0.0] * 6
+        # ruckig needs the start inside the bounds: never below the current joint speeds
+        inp.max_velocity = list(np.maximum(bound, np.abs(qd) + 1e-9))
+        inp.max_acceleration = [limits.joint_accel_rad_s2] * 6
+        inp.max_jerk = [jerk_rad_s3] * 6
+        if otg.calculate(inp, trajectory) not in (Result.Working, Result.Finished):
+            return "ruckig found no trajectory"
+        duration = float(trajectory.duration)
+        t = np.append(np.arange(0.0, duration, 1.0 / CONTROL_HZ), duration)
+        samples = np.array([trajectory.at_time(float(x))[0] for x in t])
+        peak = peak_tcp_speed(scene, t, samples)
+        if peak <= speed + 1e-9:
+            break
+        bound = bound * 0.98 * speed / peak
+    else:
+        return f"could not keep the TCP under {speed} m/s"
+    clearance, collides = _path_check(sim, scene, samples, limits)
+    if collides:
+        return "self-collision on the way"
+    if clearance < limits.min_clearance_m:
+        return f"{clearance:.3f} m from the human sphere (< {limits.min_clearance_m} m)"
+    return Segment(None, end, speed, t, samples, clearance)
+
+
 def zone_speed(
     scene: Scene, a: tuple[float, float, float], b: tuple[float, float, float], limits: Limits
 ) -> float:

@@ -1,7 +1,11 @@
 """Executor core on the UR5: library trajectories played at 125 Hz, advanced to each frame's stamp.
 
 Mode ``complete`` is the paper's (§IV-D, §VI-A.2): the segment being executed finishes, then the
-robot goes to the latest target; targets that came and went meanwhile are dropped. Time is the
+robot goes to the latest target; targets that came and went meanwhile are dropped. Mode
+``preempt`` (beyond the paper): a new target while moving replans at once from the current joint
+positions and velocities with a jerk-limited trajectory (ruckig), keeping the joint limits and the
+zone speed and checked like the library's; where no such trajectory exists the segment goes on as
+in ``complete``. Time is the
 frames' session time: ``step(stamp, target)`` runs the 125 Hz control loop (``servoJ`` on the
 robot interface) up to ``stamp``, so an accelerated replay moves the robot exactly as real time.
 Safety that no message can switch off: a gap in targets longer than ``stale_timeout_s`` is not
@@ -19,10 +23,11 @@ import numpy as np
 
 from schemas.scene import Scene
 from services.executor.core import Event, RobotSnapshot
-from services.executor.library import Library, Limits, Segment, plan, zone_speed
+from services.executor.library import Library, Limits, Segment, online_segment, plan, zone_speed
 from services.executor.robot import CONTROL_HZ, SimUR5
 
 PERIOD_S = 1.0 / CONTROL_HZ
+PREEMPT_RETRY = 12  # control periods between tries to replan (≈ 0.1 s)
 
 
 class UR5Executor:
@@ -32,7 +37,7 @@ class UR5Executor:
         self,
         scene: Scene,
         library: Library,
-        mode: Literal["complete"] = "complete",
+        mode: Literal["complete", "preempt"] = "complete",
         stale_timeout_s: float = 0.5,
         limits: Limits | None = None,
     ) -> None:
@@ -52,6 +57,8 @@ class UR5Executor:
         self.last_target_stamp: float | None = None
         self.holding = False
         self.stopped = False  # a protective stop: no motion until a new target
+        self.preempt_to: int | None = None  # preempt: a target to replan to as soon as it is safe
+        self.preempt_wait = 0  # control periods until the next try
 
     def step(self, stamp: float, target: int) -> RobotSnapshot:
         if target not in self.library.configurations:
@@ -75,6 +82,9 @@ class UR5Executor:
         self.holding = False
         if target != self.latest:
             self.stopped = False  # a new target lifts a protective stop
+            if self.mode == "preempt" and self.segment is not None and target != self.segment.end:
+                self.preempt_to, self.preempt_wait = target, 0
+                self._try_preempt(events)
         self.latest, self.last_target_stamp = target, stamp
         self._advance(stamp, events)
         self._start_if_idle(events)
@@ -120,6 +130,49 @@ class UR5Executor:
         events.append(Event("segment_start", self.at_point, self.latest))
         self.at_point = None
 
+    def _try_preempt(self, events: list[Event]) -> None:
+        """Replan to ``preempt_to`` if a safe trajectory exists from here; else try again in
+        ``PREEMPT_RETRY`` periods (while turning at speed the TCP would pass the zone speed, or the
+        new path would pass too close to the person; a little later it need not)."""
+        if self.preempt_to is None or self.segment is None:
+            self.preempt_to = None
+            return
+        if self.preempt_wait > 0:
+            self.preempt_wait -= 1
+            return
+        if self._preempt(self.preempt_to, events):
+            self.preempt_to = None
+        else:
+            self.preempt_wait = PREEMPT_RETRY
+
+    def _preempt(self, target: int, events: list[Event]) -> bool:
+        assert self.robot is not None and self.segment is not None
+        if self.planner is None:
+            self.planner = SimUR5(self.scene)
+        here = self.robot.prop_position()
+        speed = zone_speed(
+            self.scene,
+            (float(here[0]), float(here[1]), float(here[2])),
+            self.scene.point(target).position,
+            self.limits,
+        )
+        found = online_segment(
+            self.scene,
+            self.planner,
+            np.array(self.robot.getActualQ()),
+            np.array(self.robot.getActualQd()),
+            target,
+            self.library.configurations,
+            speed,
+            self.limits,
+        )
+        if isinstance(found, str):
+            return False  # not from here: the segment goes on
+        interrupted = self.segment
+        self.segment, self.segment_t = found, 0.0
+        events.append(Event("segment_start", None, target, f"preempts {interrupted.start}→{interrupted.end}"))
+        return True
+
     def _plan_from_here(self, end: int) -> Segment | None:
         assert self.robot is not None
         if self.planner is None:
@@ -133,6 +186,7 @@ class UR5Executor:
 
     def _control_period(self, events: list[Event]) -> None:
         assert self.robot is not None
+        self._try_preempt(events)
         self._start_if_idle(events)
         segment = self.segment
         if segment is None or self.stopped:

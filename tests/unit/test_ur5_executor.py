@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from schemas.scene import load_scene
-from services.executor.library import Library, load_or_build
+from services.executor.library import Library, Limits, load_or_build
 from services.executor.ur5_core import PERIOD_S, UR5Executor
 from services.stack import REPO
 
@@ -95,3 +95,36 @@ def test_a_protective_stop_keeps_the_robot_out_of_the_clearance(library: Library
     assert not snaps[-1].moving and np.allclose(snaps[-1].joint_velocities, 0.0)
     assert PERIOD_S == pytest.approx(0.008)
     executor.close()
+
+
+def test_preempt_reaches_a_changed_target_sooner_than_complete(library: Library) -> None:
+    detections = [(0.0, 2), (0.1, 11), (1.0, 3)]  # heading for 11, the person turns to 3
+    arrival = {}
+    for mode in ("complete", "preempt"):
+        executor = UR5Executor(SCENE, library, mode=mode)  # type: ignore[arg-type]
+        events = play(executor, detections, 20.0)
+        arrival[mode] = next(t for t, kind, _, b in events if kind == "arrived" and b == 3)
+        starts = [(a, b) for _, kind, a, b in events if kind == "segment_start"]
+        if mode == "preempt":
+            assert starts[:2] == [(2, 11), (None, 3)]  # replanned from where it was
+        else:
+            assert starts == [(2, 11), (11, 3)]
+        executor.close()
+    print(f"\narrived at 3: complete {arrival['complete']:.2f} s, preempt {arrival['preempt']:.2f} s")
+    assert arrival["preempt"] < arrival["complete"] - 0.5, arrival
+
+
+def test_a_preempting_trajectory_keeps_the_zone_speed_and_the_joint_limits(library: Library) -> None:
+    from services.executor.library import online_segment, peak_tcp_speed
+    from services.executor.robot import SimUR5
+
+    seg = library.segment(2, 24)
+    k = len(seg.t) // 3
+    q, qd = seg.q[k], (seg.q[k + 1] - seg.q[k - 1]) / (seg.t[k + 1] - seg.t[k - 1])
+    sim = SimUR5(SCENE)
+    found = online_segment(SCENE, sim, q, qd, 11, library.configurations, 0.25, Limits())
+    sim.close()
+    assert not isinstance(found, str), found
+    assert peak_tcp_speed(SCENE, found.t, found.q) <= 0.25 + 1e-9
+    assert (np.abs(np.diff(found.q, axis=0)) / np.diff(found.t)[:, None]).max() <= np.radians(180) + 1e-9
+    assert np.allclose(found.q[-1], library.configurations[11], atol=1e-6)
