@@ -50,20 +50,23 @@ def test_zone_speeds_and_joint_limits_hold_at_1_khz(library: Library) -> None:
         assert np.abs(joints).max() <= ur5.JOINT_LIMIT_RAD
 
 
-@pytest.mark.parametrize("pair", [(2, 12), (12, 11), (2, 24), (24, 11), (1, 16), (18, 5)])
-def test_clearance_from_the_human_sphere_holds_at_1_khz_in_simulation(
-    library: Library, pair: tuple[int, int]
-) -> None:
-    seg = library.segment(*pair)
+def test_clearance_from_the_human_sphere_holds_at_1_khz_in_simulation(library: Library) -> None:
+    """Every trajectory, every millisecond (~1.2 M placements: about a minute)."""
     sim = SimUR5(SCENE)
+    worst: tuple[float, tuple[int, int] | None] = (np.inf, None)
     try:
-        fine = np.arange(0.0, seg.duration_s, 0.001)
-        for row in np.column_stack([np.interp(fine, seg.t, seg.q[:, j]) for j in range(6)]):
-            sim.q = row
-            sim._apply()
-            assert sim.human_clearance_m() >= Limits().min_clearance_m
+        for pair, seg in library.segments.items():
+            fine = np.arange(0.0, seg.duration_s, 0.001)
+            for row in np.column_stack([np.interp(fine, seg.t, seg.q[:, j]) for j in range(6)]):
+                sim.q = row
+                sim._apply()
+                clearance = sim.human_clearance_m()
+                if clearance < worst[0]:
+                    worst = (clearance, pair)
     finally:
         sim.close()
+    print(f"\nsmallest clearance at 1 kHz: {worst[0]:.3f} m on {worst[1]}")
+    assert worst[0] >= Limits().min_clearance_m
 
 
 def test_the_cache_is_reused_and_keyed_by_scene(library: Library, tmp_path: Path) -> None:
