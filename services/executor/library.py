@@ -89,13 +89,18 @@ def tcp_positions(scene: Scene, q: np.ndarray) -> np.ndarray:
     return (ur5.forward_many(q) @ np.array([*scene.prop_offset, 1.0]))[:, :3]
 
 
-def cartesian_path(
-    scene: Scene, qa: np.ndarray, pa: np.ndarray, pb: np.ndarray, steps: int
-) -> np.ndarray | None:
+WAYPOINT_SPACING_M = 0.02  # IK along a prop line every 2 cm
+
+
+def _steps(pa: np.ndarray, pb: np.ndarray) -> int:
+    return max(4, math.ceil(float(np.linalg.norm(pb - pa)) / WAYPOINT_SPACING_M))
+
+
+def cartesian_path(scene: Scene, qa: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarray | None:
     """Joint waypoints carrying the prop along the straight line pa → pb (scene frame), each the
     IK solution nearest the one before (no flips); None if some point of the line is out of reach."""
     waypoints = [qa]
-    for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
+    for s in np.linspace(0.0, 1.0, _steps(pa, pb) + 1)[1:]:
         q = ur5.inverse(presentation_pose(scene, tuple(pa + s * (pb - pa))), waypoints[-1])
         if q is None or np.max(np.abs(q - waypoints[-1])) > 0.5:  # a jump: a singularity on the way
             return None
@@ -103,22 +108,13 @@ def cartesian_path(
     return np.array(waypoints)
 
 
-def _via(
-    scene: Scene,
-    qa: np.ndarray,
-    pa: np.ndarray,
-    pb: np.ndarray,
-    via: int,
-    configurations: dict[int, np.ndarray],
-) -> np.ndarray | None:
+def _via(scene: Scene, qa: np.ndarray, pa: np.ndarray, pb: np.ndarray, via: int) -> np.ndarray | None:
     """Two prop lines, pa → safe point ``via`` → pb."""
     pv = np.array(scene.point(via).position)
-    first = cartesian_path(scene, qa, pa, pv, max(4, math.ceil(float(np.linalg.norm(pv - pa)) / 0.02)))
+    first = cartesian_path(scene, qa, pa, pv)
     if first is None:
         return None
-    second = cartesian_path(
-        scene, first[-1], pv, pb, max(4, math.ceil(float(np.linalg.norm(pb - pv)) / 0.02))
-    )
+    second = cartesian_path(scene, first[-1], pv, pb)
     return None if second is None else np.vstack([first, second[1:]])
 
 
@@ -214,10 +210,9 @@ def plan(
     ``end``, or why there is none. Tried in order: the prop on a straight line; the straight joint
     path; two prop lines by way of each safe point."""
     qb, pb = configurations[end], np.array(scene.point(end).position)
-    steps = max(4, math.ceil(float(np.linalg.norm(pb - pa)) / 0.02))
     candidates = itertools.chain(
-        (cartesian_path(scene, qa, pa, pb, steps), np.linspace(qa, qb, steps + 1)),
-        (_via(scene, qa, pa, pb, sp.id, configurations) for sp in scene.safe if sp.id != end),
+        (cartesian_path(scene, qa, pa, pb), np.linspace(qa, qb, _steps(pa, pb) + 1)),
+        (_via(scene, qa, pa, pb, sp.id) for sp in scene.safe if sp.id != end),
     )
     reasons = []
     for waypoints in candidates:
