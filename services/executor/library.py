@@ -187,8 +187,7 @@ def _path_check(sim: SimUR5, scene: Scene, waypoints: np.ndarray, limits: Limits
     for qa, qb in itertools.pairwise(waypoints):
         length = float(np.linalg.norm(tcp_position(scene, qb) - tcp_position(scene, qa)))
         for s in np.linspace(0.0, 1.0, max(1, math.ceil(length / limits.check_step_m)) + 1):
-            sim.q = qa + s * (qb - qa)
-            sim._apply()
+            sim.place(qa + s * (qb - qa))
             clearance = min(clearance, sim.human_clearance_m())
         collides = collides or sim.self_collision()  # at qb
         if collides or clearance < limits.min_clearance_m:

@@ -219,6 +219,12 @@ class SimUR5:
 
     # -- simulation ---------------------------------------------------------------------------
 
+    def place(self, q: np.ndarray | list[float]) -> None:
+        """Put the arm at ``q`` at rest (for geometry queries: a twin of a real or simulated arm)."""
+        self.q = np.array(q, dtype=float)
+        self.qd = np.zeros(6)
+        self._apply()
+
     def link_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """World position and rotation of a URDF link (pybullet's own forward kinematics)."""
         state = self.pb.getLinkState(

@@ -30,8 +30,7 @@ def snapshot(scene: Scene, out: Path, point: int | None = None, size: tuple[int,
     pb, client = robot.pb, robot.client
     try:
         if point is not None:
-            robot.q = point_configurations(scene)[point]
-            robot._apply()
+            robot.place(point_configurations(scene)[point])
         for p in scene.points:
             shape = pb.createVisualShape(
                 pb.GEOM_SPHERE,

@@ -10,8 +10,11 @@ frames' session time: ``step(stamp, target)`` runs the 125 Hz control loop (``se
 robot interface) up to ``stamp``, so an accelerated replay moves the robot exactly as real time.
 Safety that no message can switch off: a gap in targets longer than ``stale_timeout_s`` is not
 bridged by motion (the robot stops and holds until a fresh target); a control period that would
-bring any part of the robot within ``min_clearance_m`` of the human sphere is not taken (a
-protective stop, said on the event stream; motion resumes only toward a new target).
+bring any part of the robot within ``min_clearance_m`` of the human sphere is not commanded: the
+arm is stopped (``stopJ``) — a protective stop, said on the event stream; motion resumes only
+toward a new target. The arm is driven only through ur_rtde-shaped calls (``RobotInterface``);
+geometry comes from a pybullet twin placed at its actual joints, so a real UR5 can be driven the
+same way.
 """
 
 from __future__ import annotations
@@ -24,9 +27,12 @@ import numpy as np
 from schemas.scene import Scene
 from services.executor.core import Event, RobotSnapshot
 from services.executor.library import Library, Limits, Segment, online_segment, plan, zone_speed
-from services.executor.robot import CONTROL_HZ, SimUR5
+from services.executor.robot import CONTROL_HZ, RobotInterface, SimUR5
 
 PERIOD_S = 1.0 / CONTROL_HZ
+# servoJ's (speed, acceleration, time, lookahead_time, gain) as ur_rtde takes them; UR ignores speed
+# and acceleration for servoJ, time is one control period
+SERVO = (0.0, 0.0, PERIOD_S, 0.1, 300.0)
 PREEMPT_RETRY = 12  # control periods between tries to replan (≈ 0.1 s)
 
 
@@ -47,8 +53,10 @@ class UR5Executor:
         self.stale_timeout_s = stale_timeout_s
         self.limits = limits or Limits()
         self.min_clearance_m = self.limits.min_clearance_m
-        self.robot: SimUR5 | None = None
-        self.planner: SimUR5 | None = None  # a second world to check paths planned online
+        # the arm is driven only through ur_rtde-shaped calls; geometry (clearance, prop position,
+        # planning checks) comes from a twin placed at the arm's actual joints
+        self.robot: RobotInterface | None = None
+        self.twin: SimUR5 | None = None
         self.at_point: int | None = None
         self.segment: Segment | None = None
         self.segment_t = 0.0  # time into the segment, s
@@ -66,6 +74,7 @@ class UR5Executor:
         events: list[Event] = []
         if self.robot is None:  # the robot starts where it is first sent
             self.robot = SimUR5(self.scene, self.library.configurations[target])
+            self.twin = SimUR5(self.scene)
             self.at_point, self.clock, self.last_target_stamp = target, stamp, stamp
         assert self.clock is not None and self.last_target_stamp is not None
         if stamp < self.clock:
@@ -109,8 +118,8 @@ class UR5Executor:
         return (Event("hold", self.at_point, self.latest, "target stale: holding"),)
 
     def close(self) -> None:
-        for sim in (self.robot, self.planner):
-            if sim is not None:
+        for sim in (self.robot, self.twin):
+            if isinstance(sim, SimUR5):
                 sim.close()
 
     # -- internals ------------------------------------------------------------------------------
@@ -145,11 +154,15 @@ class UR5Executor:
         else:
             self.preempt_wait = PREEMPT_RETRY
 
+    def _here(self) -> np.ndarray:
+        """The prop's centre now (the twin placed at the arm's actual joints)."""
+        assert self.robot is not None and self.twin is not None
+        self.twin.place(self.robot.getActualQ())
+        return self.twin.prop_position()
+
     def _preempt(self, target: int, events: list[Event]) -> bool:
-        assert self.robot is not None and self.segment is not None
-        if self.planner is None:
-            self.planner = SimUR5(self.scene)
-        here = self.robot.prop_position()
+        assert self.robot is not None and self.twin is not None and self.segment is not None
+        here = self._here()
         speed = zone_speed(
             self.scene,
             (float(here[0]), float(here[1]), float(here[2])),
@@ -158,7 +171,7 @@ class UR5Executor:
         )
         found = online_segment(
             self.scene,
-            self.planner,
+            self.twin,
             np.array(self.robot.getActualQ()),
             np.array(self.robot.getActualQd()),
             target,
@@ -174,14 +187,12 @@ class UR5Executor:
         return True
 
     def _plan_from_here(self, end: int) -> Segment | None:
-        assert self.robot is not None
-        if self.planner is None:
-            self.planner = SimUR5(self.scene)
-        here = self.robot.prop_position()
+        assert self.robot is not None and self.twin is not None
+        here = self._here()
         point = self.scene.point(end).position
         speed = zone_speed(self.scene, (float(here[0]), float(here[1]), float(here[2])), point, self.limits)
         q = np.array(self.robot.getActualQ())
-        found = plan(self.scene, self.planner, q, here, end, self.library.configurations, speed, self.limits)
+        found = plan(self.scene, self.twin, q, here, end, self.library.configurations, speed, self.limits)
         return None if isinstance(found, str) else Segment(None, end, speed, *found)
 
     def _control_period(self, events: list[Event]) -> None:
@@ -190,16 +201,14 @@ class UR5Executor:
         self._start_if_idle(events)
         segment = self.segment
         if segment is None or self.stopped:
-            self.robot.servoJ(self.robot.getActualQ(), time=PERIOD_S)  # at rest
+            self.robot.servoJ(self.robot.getActualQ(), *SERVO)  # at rest
             return
         t = min(self.segment_t + PERIOD_S, segment.duration_s)
         q = [float(np.interp(t, segment.t, segment.q[:, j])) for j in range(6)]
-        before = self.robot.getActualQ()
-        self.robot.servoJ(q, time=PERIOD_S)
-        if self.robot.human_clearance_m() < self.min_clearance_m:
-            self.robot.q = np.array(before)  # the period is not taken
-            self.robot.qd = np.zeros(6)
-            self.robot.servoJ(before, time=PERIOD_S)
+        assert self.twin is not None
+        self.twin.place(q)  # where this period would take the arm: checked before it is commanded
+        if self.twin.human_clearance_m() < self.min_clearance_m:
+            self.robot.stopJ()
             self.segment, self.stopped = None, True
             events.append(
                 Event(
@@ -210,11 +219,11 @@ class UR5Executor:
                 )
             )
             return
+        self.robot.servoJ(q, *SERVO)
         self.segment_t = t
         if t >= segment.duration_s:
             events.append(Event("arrived", segment.start, segment.end))
             self.at_point, self.segment = segment.end, None
-            self.robot.qd = np.zeros(6)
 
     def _halt(self) -> None:
         """Decelerate to rest where the robot is; a fresh target then moves it by a path planned
@@ -226,7 +235,7 @@ class UR5Executor:
 
     def _snapshot(self, events: list[Event]) -> RobotSnapshot:
         assert self.robot is not None
-        prop = self.robot.prop_position()
+        prop = self._here()
         seg = self.segment
         return RobotSnapshot(
             prop=(float(prop[0]), float(prop[1]), float(prop[2])),

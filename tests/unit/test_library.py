@@ -58,8 +58,7 @@ def test_clearance_from_the_human_sphere_holds_at_1_khz_in_simulation(library: L
         for pair, seg in library.segments.items():
             fine = np.arange(0.0, seg.duration_s, 0.001)
             for row in np.column_stack([np.interp(fine, seg.t, seg.q[:, j]) for j in range(6)]):
-                sim.q = row
-                sim._apply()
+                sim.place(row)
                 clearance = sim.human_clearance_m()
                 if clearance < worst[0]:
                     worst = (clearance, pair)

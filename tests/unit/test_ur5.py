@@ -30,8 +30,7 @@ def sim() -> SimUR5:
 def test_urdf_forward_kinematics_is_the_dh_chain(sim: SimUR5) -> None:
     worst = 0.0
     for q in RNG.uniform(-2 * math.pi, 2 * math.pi, (300, 6)):
-        sim.q = q
-        sim._apply()
+        sim.place(q)
         position, rotation = sim.link_pose("flange")
         t = ur5.forward(q)
         worst = max(
@@ -63,8 +62,7 @@ def test_every_scene_point_is_presented_exactly_without_collision(sim: SimUR5) -
     configurations = point_configurations(SCENE)
     assert set(configurations) == {p.id for p in SCENE.points}
     for point_id, q in configurations.items():
-        sim.q = q
-        sim._apply()
+        sim.place(q)
         assert np.linalg.norm(sim.prop_position() - np.array(SCENE.point(point_id).position)) < 1e-6
         assert not sim.self_collision(), point_id
         assert sim.human_clearance_m() > 0.05, point_id
@@ -100,8 +98,7 @@ def test_movej_arrives_and_stopj_comes_to_rest_along_the_path(sim: SimUR5) -> No
 
 def test_tcp_pose_is_the_prop_centre_in_the_base_frame(sim: SimUR5) -> None:
     q = point_configurations(SCENE)[11]
-    sim.q = q
-    sim._apply()
+    sim.place(q)
     x, y, z, *_ = sim.getActualTCPPose()
     assert np.allclose((x, y, z), SCENE.point(11).position, atol=1e-6)  # base at the scene origin
 
