@@ -10,11 +10,11 @@ frames' session time: ``step(stamp, target)`` runs the 125 Hz control loop (``se
 robot interface) up to ``stamp``, so an accelerated replay moves the robot exactly as real time.
 Safety that no message can switch off: a gap in targets longer than ``stale_timeout_s`` is not
 bridged by motion (the robot stops and holds until a fresh target); a control period that would
-bring any part of the robot within ``min_clearance_m`` of the human sphere is not commanded: the
-arm is stopped (``stopJ``) — a protective stop, said on the event stream; motion resumes only
-toward a new target. The arm is driven only through ur_rtde-shaped calls (``RobotInterface``);
-geometry comes from a pybullet twin placed at its actual joints, so a real UR5 can be driven the
-same way.
+bring any part of the robot within ``min_clearance_m`` of the human sphere — at the period's pose
+or where braking from it would end — is not commanded: the arm is stopped (``stopJ``) — a
+protective stop, said on the event stream; motion resumes only toward a new target. The arm
+is driven only through ur_rtde-shaped calls (``RobotInterface``); geometry comes from a pybullet
+twin placed at its actual joints, so a real UR5 can be driven the same way.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ PERIOD_S = 1.0 / CONTROL_HZ
 # servoJ's (speed, acceleration, time, lookahead_time, gain) as ur_rtde takes them; UR ignores speed
 # and acceleration for servoJ, time is one control period
 SERVO = (0.0, 0.0, PERIOD_S, 0.1, 300.0)
+STOP_DECEL_RAD_S2 = 2.0  # stopJ's deceleration of the fastest joint
 PREEMPT_RETRY = 12  # control periods between tries to replan (≈ 0.1 s)
 
 
@@ -205,10 +206,8 @@ class UR5Executor:
             return
         t = min(self.segment_t + PERIOD_S, segment.duration_s)
         q = [float(np.interp(t, segment.t, segment.q[:, j])) for j in range(6)]
-        assert self.twin is not None
-        self.twin.place(q)  # where this period would take the arm: checked before it is commanded
-        if self.twin.human_clearance_m() < self.min_clearance_m:
-            self.robot.stopJ()
+        if not self._stoppable_from(q):
+            self.robot.stopJ(STOP_DECEL_RAD_S2)
             self.segment, self.stopped = None, True
             events.append(
                 Event(
@@ -225,12 +224,27 @@ class UR5Executor:
             events.append(Event("arrived", segment.start, segment.end))
             self.at_point, self.segment = segment.end, None
 
+    def _stoppable_from(self, q: list[float]) -> bool:
+        """Whether commanding ``q`` keeps the arm clear of the person even if it must brake right
+        after: the pose itself and the pose a stop from there ends at (stopJ: v²/2a further along
+        the motion) are checked on the twin. Holding this every period means a stop — protective
+        or for a stale target — never brings the arm closer than the clearance."""
+        assert self.robot is not None and self.twin is not None
+        velocity = (np.array(q) - np.array(self.robot.getActualQ())) / PERIOD_S
+        fastest = float(np.abs(velocity).max())
+        braking = velocity * (fastest / STOP_DECEL_RAD_S2) / 2  # every joint brakes in proportion
+        for pose in (np.array(q), np.array(q) + braking / 2, np.array(q) + braking):
+            self.twin.place(pose)
+            if self.twin.human_clearance_m() < self.min_clearance_m:
+                return False
+        return True
+
     def _halt(self) -> None:
         """Decelerate to rest where the robot is; a fresh target then moves it by a path planned
         from there (the interrupted segment is not resumed)."""
         assert self.robot is not None
         if self.segment is not None:
-            self.robot.stopJ()
+            self.robot.stopJ(STOP_DECEL_RAD_S2)
             self.segment = None
 
     def _snapshot(self, events: list[Event]) -> RobotSnapshot:

@@ -128,3 +128,22 @@ def test_a_preempting_trajectory_keeps_the_zone_speed_and_the_joint_limits(libra
     assert peak_tcp_speed(SCENE, found.t, found.q) <= 0.25 + 1e-9
     assert (np.abs(np.diff(found.q, axis=0)) / np.diff(found.t)[:, None]).max() <= np.radians(180) + 1e-9
     assert np.allclose(found.q[-1], library.configurations[11], atol=1e-6)
+
+
+def test_a_protective_stop_brakes_before_the_clearance_not_inside_it(library: Library) -> None:
+    from services.executor.robot import SimUR5
+
+    executor = UR5Executor(SCENE, library)
+    executor.step(0.0, 2)
+    executor.min_clearance_m = 0.11  # point 12 itself is 0.104 m away: the arm must stop short of it
+    probe = SimUR5(SCENE)
+    closest, kinds = np.inf, []
+    for k in range(1, 120):
+        snap = executor.step(k * FRAME_S, 12)
+        kinds += [e.kind for e in snap.events]
+        probe.place(list(snap.joints or ()))
+        closest = min(closest, probe.human_clearance_m())
+    probe.close()
+    executor.close()
+    assert "protective_stop" in kinds
+    assert closest >= 0.11  # braking included: the check looks as far ahead as the stop needs
