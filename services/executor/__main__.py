@@ -37,6 +37,11 @@ class ExecutorSettings(ServiceSettings):
     )
     speed_m_s: float = Field(default=0.25, gt=0, le=0.4, description="Kinematic stand-in's speed.")
     stale_timeout_s: float = Field(default=0.5, gt=0)
+    clock: Literal["frames", "wall"] = Field(
+        default="frames",
+        description="frames: the arm advances to each target's stamp (replays, any speed);"
+        " wall: also every 8 ms of wall time between targets (real time: servoJ at 125 Hz).",
+    )
     min_clearance_m: float = Field(default=Limits.min_clearance_m, gt=0, description="Robot to the person.")
     scene: Path = DEFAULT_SCENE
     library_cache: Path = DEFAULT_CACHE
@@ -113,11 +118,16 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
         )
 
     def on_idle() -> None:
-        """Hold robots whose last target went stale while no new one came (real time)."""
+        """Between targets: in ``wall`` mode run the arms' control loops up to now (session time
+        estimated from the last target's stamp and the wall time since); in either mode hold a
+        robot whose last target went stale while no new one came."""
         for cell, (target, received, wall) in last.items():
             robot = robots[cell]
-            if isinstance(robot, UR5Executor):
-                publish_events(target, received, robot.hold_if_stale(target.stamp + time.monotonic() - wall))
+            if not isinstance(robot, UR5Executor):
+                continue
+            now = target.stamp + time.monotonic() - wall
+            happened = robot.advance(now) if settings.clock == "wall" else robot.hold_if_stale(now)
+            publish_events(target, received, happened)
 
     node.subscribe(keys.SELECTOR_TARGET, on_target)
     return on_idle
@@ -129,7 +139,7 @@ def prepare(settings: ExecutorSettings) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    serve("executor", ExecutorSettings, build, argv, prepare=prepare)
+    serve("executor", ExecutorSettings, build, argv, prepare=prepare, tick_s=0.002)  # 125 Hz loop
 
 
 if __name__ == "__main__":

@@ -79,7 +79,9 @@ class UR5Executor:
             self.at_point, self.clock, self.last_target_stamp = target, stamp, stamp
         assert self.clock is not None and self.last_target_stamp is not None
         if stamp < self.clock:
-            raise ValueError(f"stamp {stamp} before the previous {self.clock}")
+            if stamp < (self.last_target_stamp or stamp):
+                raise ValueError(f"stamp {stamp} before the previous target's {self.last_target_stamp}")
+            stamp = self.clock  # the wall clock ran the arm past this stamp: the target applies now
         if stamp - self.last_target_stamp > self.stale_timeout_s:
             # the robot went on until the last target went stale, then stopped; the rest of the
             # interval is not bridged by motion
@@ -89,6 +91,7 @@ class UR5Executor:
             self._halt()
             events.append(Event("resume", self.at_point, target, "fresh target"))
             self.clock = stamp
+        self._advance(stamp, events)  # up to this target's stamp the previous target holds
         self.holding = False
         if target != self.latest:
             self.stopped = False  # a new target lifts a protective stop
@@ -96,7 +99,6 @@ class UR5Executor:
                 self.preempt_to, self.preempt_wait = target, 0
                 self._try_preempt(events)
         self.latest, self.last_target_stamp = target, stamp
-        self._advance(stamp, events)
         self._start_if_idle(events)
         return self._snapshot(events)
 
@@ -106,6 +108,18 @@ class UR5Executor:
         while self.clock + PERIOD_S <= until + 1e-12:
             self._control_period(events)
             self.clock += PERIOD_S
+
+    def advance(self, now_stamp: float) -> tuple[Event, ...]:
+        """Run the control loop up to session time ``now_stamp`` between targets (real time: the
+        adapter calls this every control period, so servoJ goes out at 125 Hz of wall time); past
+        the stale timeout the robot stops and holds instead."""
+        if self.robot is None or self.last_target_stamp is None or self.clock is None:
+            return ()
+        if now_stamp - self.last_target_stamp > self.stale_timeout_s:
+            return self.hold_if_stale(now_stamp)
+        events: list[Event] = []
+        self._advance(now_stamp, events)
+        return tuple(events)
 
     def hold_if_stale(self, now_stamp: float) -> tuple[Event, ...]:
         """Called between targets: past the timeout the robot stops and holds."""
@@ -126,7 +140,7 @@ class UR5Executor:
     # -- internals ------------------------------------------------------------------------------
 
     def _start_if_idle(self, events: list[Event]) -> None:
-        if self.segment is not None or self.stopped or self.latest is None or self.latest == self.at_point:
+        if self.segment is not None or self.stopped or self.holding or self.latest in (None, self.at_point):
             return
         if self.at_point is not None:
             self.segment = self.library.segment(self.at_point, self.latest)

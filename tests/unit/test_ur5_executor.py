@@ -55,7 +55,7 @@ def test_the_motion_depends_on_the_stamps_not_on_how_often_they_come(library: Li
     every, sparse = UR5Executor(SCENE, library), UR5Executor(SCENE, library)
     for k in range(0, 60):
         snap = every.step(k * FRAME_S, 2 if k == 0 else 11)
-        if k % 3 == 0 or k == 59:
+        if k % 3 == 0 or k in (1, 59):  # fewer frames, the same target changes at the same stamps
             other = sparse.step(k * FRAME_S, 2 if k == 0 else 11)
     assert np.allclose(snap.joints, other.joints, atol=1e-12)
     every.close()
@@ -147,3 +147,26 @@ def test_a_protective_stop_brakes_before_the_clearance_not_inside_it(library: Li
     executor.close()
     assert "protective_stop" in kinds
     assert closest >= 0.11  # braking included: the check looks as far ahead as the stop needs
+
+
+def test_the_wall_clock_loop_moves_the_arm_as_the_frames_do_and_takes_late_targets(library: Library) -> None:
+    by_frames, by_wall = UR5Executor(SCENE, library), UR5Executor(SCENE, library)
+    by_frames.step(0.0, 2)
+    by_wall.step(0.0, 2)
+    servo_calls = 0
+    for k in range(1, 40):
+        stamp = k * FRAME_S
+        for period in range(1, 4):  # the adapter's 125 Hz ticks between two frames
+            now = (k - 1) * FRAME_S + period * PERIOD_S
+            if now < stamp:
+                by_wall.advance(now)
+                servo_calls += 1
+        a, b = by_frames.step(stamp, 11), by_wall.step(stamp, 11)
+    assert np.allclose(a.joints, b.joints, atol=1e-12) and servo_calls > 100
+    by_wall.advance(40 * FRAME_S + 0.01)  # the wall clock ran past the next frame's stamp
+    late = by_wall.step(40 * FRAME_S, 11)  # ... whose target still applies, now
+    assert late.target == 11
+    with pytest.raises(ValueError, match="before the previous target"):
+        by_wall.step(30 * FRAME_S, 11)
+    by_frames.close()
+    by_wall.close()
