@@ -58,7 +58,10 @@ def test_live_udp_samples_become_frames_and_bad_ones_are_counted(tmp_path: Path,
                     send({"t": -10.0 + warmup * 0.01, "hand": [0.0, 0.0, 0.0]})
                     warmup += 1
                     time.sleep(0.02)
-                wait_until(lambda: len(frames) == warmup, 10, "every warm-up frame")
+                # frames published before the subscription reached the router are not seen here:
+                # wait for the last warm-up frame, not for all of them
+                last_warmup = -10.0 + (warmup - 1) * 0.01
+                wait_until(lambda: frames[-1].stamp == last_warmup, 10, "the last warm-up frame")
                 del frames[:]
                 send({"t": 0.0, "hand": [0.1, 0.2, 0.3]})
                 send(b"garbage")
