@@ -99,6 +99,16 @@ def axis_angle(rotation: np.ndarray) -> tuple[float, float, float]:
     return (float(rx), float(ry), float(rz))
 
 
+_URDF_DIR = tempfile.TemporaryDirectory(prefix="hapticflow-ur5-")  # removed at exit
+
+
+@functools.lru_cache(maxsize=8)
+def _urdf_for(prop_offset: tuple[float, float, float]) -> Path:
+    """One URDF file per prop offset for the whole process (every simulated arm and twin)."""
+    name = "ur5-" + "_".join(f"{c:.6f}" for c in prop_offset) + ".urdf"
+    return ur5.write_urdf(Path(_URDF_DIR.name) / name, prop_offset)
+
+
 class SimUR5:
     """The UR5 in pybullet (DIRECT, headless), positions set kinematically as a position-controlled
     arm tracks them; self-collision and the human sphere are in the same world for checks."""
@@ -109,8 +119,11 @@ class SimUR5:
         self.pb = pb
         self.scene = scene
         self.client = pb.connect(pb.DIRECT)
-        folder = urdf_dir or Path(tempfile.mkdtemp(prefix="hapticflow-ur5-"))
-        path = ur5.write_urdf(folder / "ur5.urdf", scene.prop_offset)
+        path = (
+            ur5.write_urdf(urdf_dir / "ur5.urdf", scene.prop_offset)
+            if urdf_dir is not None
+            else _urdf_for(scene.prop_offset)
+        )
         base = base_transform(scene)
         orientation = pb.getQuaternionFromEuler((0.0, 0.0, scene.robot.yaw_rad))
         self.body = pb.loadURDF(
