@@ -7,7 +7,7 @@ HF_ENDPOINT ?= tcp/127.0.0.1:7447
 HF_BRIDGE_ARGS ?= --pacing realtime --loop
 export HF_ENDPOINT HF_BRIDGE_ARGS
 
-.PHONY: install library up test test-unit lint typecheck schemas sessions clean
+.PHONY: install library up test test-unit eval lint typecheck schemas sessions clean
 
 install: $(STAMP)
 
@@ -28,6 +28,9 @@ up: library
 
 test: library
 	$(BIN)/python -m pytest
+
+eval: library
+	$(BIN)/hapticflow eval --out results/eval --json results/eval/trials.json
 
 test-unit: $(STAMP)
 	$(BIN)/python -m pytest -m unit

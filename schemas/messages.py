@@ -112,6 +112,10 @@ class RobotState(Derived):
     target: int | None = None
     moving: bool
     human_distance_m: float = Field(description="Prop to human-sphere surface, m.")
+    mode: str | None = Field(default=None, description="The executor's mode (complete | preempt).")
+    prop_path_m: float | None = Field(
+        default=None, description="Path length of the prop since the robot started, m (summed at 125 Hz)."
+    )
 
 
 class ExecutorEvent(Derived):
@@ -122,6 +126,12 @@ class ExecutorEvent(Derived):
     point_from: int | None = None
     point_to: int | None = None
     detail: str = ""
+    at_stamp: float | None = Field(
+        default=None, description="Session time the event happened in the control loop, s."
+    )
+    via: tuple[int, ...] = Field(
+        default=(), description="Safe points a starting segment passes through on its way (library route)."
+    )
 
 
 class StreamStats(BaseModel):
@@ -130,6 +140,58 @@ class StreamStats(BaseModel):
     first_seq: int | None = None
     last_seq: int | None = None
     seq_gaps: NonNegInt = Field(default=0, description="Messages missing, judged from seq.")
+
+
+class Detection(BaseModel):
+    """One change of the strategy's decided point (the detection timeline)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    t: float = Field(description="Time since the trial's start, s.")
+    point: int
+    kind: PointKind
+    rule: str
+
+
+class SegmentSpan(BaseModel):
+    """One robot segment of the trial, with how it ended."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    start_t: float = Field(description="Time since the trial's start, s.")
+    end_t: float | None = None
+    from_point: int | None = Field(description="None: started between points (replanned).")
+    to_point: int
+    via: tuple[int, ...] = ()
+    outcome: Literal["arrived", "preempted", "stopped", "held", "open"]
+
+
+class HopLatency(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    n: NonNegInt
+    p50_ms: float
+    p99_ms: float
+    max_ms: float
+
+
+class TrialMetrics(BaseModel):
+    """The paper's trial metrics (§V-B), times from the trial's start, and what led to them."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    strategy: str | None = None
+    executor_mode: str | None = None
+    final_point: int
+    final_from: Literal["metadata", "nearest_to_last_hand"]
+    Td: float | None = Field(description="The strategy settles on the final point, s (None: never).")
+    Tr: float | None = Field(description="The robot arrives at the final point to stay, s (None: never).")
+    Dr: float = Field(description="Path length of the prop from the start to Tr (or the end), m.")
+    SPd: NonNegInt = Field(description="Safe points the strategy detected (distinct).")
+    SPr: NonNegInt = Field(description="Safe points the robot passed through as via points (distinct).")
+    Dh: float | None = Field(description="Mean prop to human-sphere distance, start to Tr (or the end), m.")
+    timeline: list[Detection]
+    segments: list[SegmentSpan]
+    min_clearance_m: float | None = Field(description="Smallest prop to human-sphere distance, m.")
+    fallbacks: dict[str, int] = Field(description="Decisions taken without the strategy's full input.")
+    deadline_misses: NonNegInt = 0
+    latency: dict[str, HopLatency] = Field(default_factory=dict)
 
 
 class TrialSummary(Message):
@@ -146,6 +208,7 @@ class TrialSummary(Message):
     rejected: dict[str, int] = Field(description="Payloads rejected, per reason.")
     duration_s: float
     recording: str | None = None
+    metrics: TrialMetrics | None = Field(default=None, description="None: the trial had no decisions.")
 
 
 # Replies of the per-service queryables (not streams, so no stream header).

@@ -96,3 +96,54 @@ def write_json(result: dict[str, Any], path: Path | None) -> str:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text + "\n")
     return text
+
+
+def bench_latency(seconds: float, model: str = "egp", session: Path | None = None) -> dict[str, Any]:
+    """The five processes at real time (34 Hz, looping the session) for ``seconds``: per-hop and
+    end-to-end latency from the recording, deadline misses from the selector's decisions. The
+    services run as ``make up`` runs them (executor on the wall clock, selector deadline 20 ms),
+    the predictor with ``model``."""
+    with tempfile.TemporaryDirectory(prefix="hapticflow-latency-") as tmp, Stack(Path(tmp)) as stack:
+        endpoint, recording = free_endpoint(), Path(tmp) / "run.mcap"
+        connect = ("--connect", endpoint)
+        stack.start("router", "router", "--listen", endpoint)
+        stack.start("predictor", "predictor", *connect, "--model", model)
+        stack.start("selector", "selector", *connect)
+        stack.start("executor", "executor", *connect, "--clock", "wall")
+        stack.start("recorder", "recorder", *connect, "--out-file", str(recording))
+        bridge = stack.start(
+            "bridge", "tracker_bridge", *connect, "--pacing", "realtime", "--loop",
+            "--sessions", str(session or default_session()),
+        )  # fmt: skip
+        started = time.monotonic()
+        while time.monotonic() - started < seconds:
+            if bridge.poll() is not None:
+                raise RuntimeError(f"the bridge stopped:\n{stack.log('bridge')[-2000:]}")
+            time.sleep(0.5)
+        stack.stop("bridge")
+        time.sleep(1.0)  # the last frames' answers reach the recorder
+        stack.stop("recorder")
+        messages: list[Message] = []
+        frames = 0
+        for m in read_messages(recording):
+            parsed = parse_key(m.topic)
+            if parsed.suffix == TRACKER_FRAME.suffix:
+                frames += 1
+            elif parsed.model is not None and issubclass(parsed.model, Message):
+                messages.append(decode(m.payload, parsed.model))
+        decisions = [m for m in messages if isinstance(m, TargetDecision)]
+        hops = summarise(hop_latencies(messages))
+        return {
+            "seconds": seconds,
+            "model": model,
+            "frames": frames,
+            "decisions": len(decisions),
+            "deadline_misses": sum(
+                1 for d in decisions if d.fallback_reason and "deadline" in d.fallback_reason.split("; ")
+            ),
+            "fallbacks": dict(Counter(d.fallback_reason for d in decisions if d.fallback)),
+            "hops": {k: {n: v[n] for n in ("p50_ms", "p99_ms", "max_ms")} for k, v in hops.items()},
+            "clock": "time.time() in each process, one machine: frame published (bridge), prediction "
+            "received/published (predictor), decision published (selector), state received/published "
+            "(executor)",
+        }

@@ -172,6 +172,22 @@ def bench_replay(
     typer.echo(write_json(run(session or default_session(), pacing, inflight, speed), json_out))
 
 
+@bench_app.command("latency")
+def bench_latency(
+    seconds: Annotated[float, typer.Option(help="How long to run at 34 Hz.")] = 60.0,
+    model: Annotated[str, typer.Option(help="Predictor model.")] = "egp",
+    session: Annotated[
+        Path | None, typer.Option(help="Session to loop (default: the real kinesis one).")
+    ] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
+) -> None:
+    """The five processes at real time: per-hop and end-to-end p50/p99/max, deadline misses."""
+    from services.bench import bench_latency as run
+    from services.bench import write_json
+
+    typer.echo(write_json(run(seconds, model, session), json_out))
+
+
 @bench_app.command("gp")
 def bench_gp(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
@@ -200,6 +216,56 @@ def bench_cells(
     from services.predictor.bench_cells import bench
 
     typer.echo(write_json(bench(seconds, model, stamps), json_out))
+
+
+def _names(text: str | None, known: tuple[str, ...], what: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()] if text else list(known)
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise typer.BadParameter(f"unknown {what} {bad}; known: {', '.join(known)}")
+    return names
+
+
+@app.command("eval")
+def eval_cmd(
+    sessions: Annotated[
+        list[Path] | None, typer.Argument(help="Session files, MCAP or tracker CSV (default: all bundled).")
+    ] = None,
+    strategies: Annotated[str | None, typer.Option(help="Comma-separated (default: all).")] = None,
+    executor_mode: Annotated[
+        str | None, typer.Option(help="complete, preempt or both comma-separated (default: both).")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Report folder.")] = Path("results/eval"),
+    in_process: Annotated[
+        bool, typer.Option("--in-process", help="Only the chained cores, no processes.")
+    ] = False,
+    sweep: Annotated[
+        list[str] | None,
+        typer.Option(help="NAME=V1,V2 (r, alpha, window, horizon); repeat for a grid. In-process."),
+    ] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write every trial here.")] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="In-process worker processes (default: one per core).")
+    ] = None,
+    figures: Annotated[bool, typer.Option(help="Draw the figures.")] = True,
+) -> None:
+    """Every strategy over every session through the five processes and in-process; a report."""
+    from services.evaluation.command import run_eval, run_sweep
+    from services.evaluation.runs import ALL_STRATEGIES, MODES
+
+    chosen = _names(strategies, ALL_STRATEGIES, "strategies")
+    modes = _names(executor_mode, MODES, "executor modes")
+    if sweep:
+        typer.echo(run_sweep(sessions or [], chosen, modes, sweep, out, workers))
+        return
+    result = run_eval(sessions or [], chosen, modes, out, in_process, json_out, workers, figures)
+    typer.echo(Path(result["report"]).read_text())
+    typer.echo(f"report: {result['report']}")
+    if not result["agree"]:
+        typer.echo(
+            f"{len(result['differences'])} trials differ between the processes and in-process", err=True
+        )
+        raise typer.Exit(1)
 
 
 @app.command("library")

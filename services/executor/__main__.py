@@ -3,37 +3,48 @@
 ``executor = "ur5"`` (default): the pybullet UR5 playing the trajectory library (built before the
 run: ``hapticflow library``, cached per scene); ``"kinematic"``: the straight-line stand-in. In real
 time, a cell whose targets stop is held once its last target is older than the timeout, even if no
-further target comes.
+further target comes. A process serving ``*`` can run cells in different modes: ``cell_modes``
+maps cell-name patterns (fnmatch, first match wins) to a mode, e.g. on the command line
+``--cell-modes '{"*-preempt-*": "preempt"}'``; other cells take ``mode``.
 """
 
 from __future__ import annotations
 
+import heapq
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, cast, get_args
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from scipy.spatial.transform import Rotation
 
 from schemas import keys
 from schemas.codec import DecodeError
 from schemas.messages import TargetDecision
-from schemas.scene import DEFAULT_SCENE, load_scene
-from services.executor.core import Event, KinematicExecutor
+from schemas.scene import DEFAULT_SCENE, Scene, load_scene
+from services.executor.core import Event, KinematicExecutor, RobotSnapshot
 from services.executor.library import DEFAULT_CACHE, Library, Limits, load_or_build
 from services.executor.ur5_core import UR5Executor
 from services.runtime import Node, Received
+from services.runtime.cells import for_cell
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
+
+Mode = Literal["complete", "preempt"]
+MODES: tuple[str, ...] = get_args(Mode)
 
 
 class ExecutorSettings(ServiceSettings):
     model_config = settings_config("executor")
     executor: Literal["ur5", "kinematic"] = "ur5"
-    mode: Literal["complete", "preempt"] = Field(
+    mode: Mode = Field(
         default="complete", description="complete: the paper's (finish, then go); preempt: replan at once."
+    )
+    cell_modes: dict[str, str] = Field(
+        default_factory=dict,
+        description='Mode by cell-name pattern (fnmatch, first match wins; else mode): {"*-b": "preempt"}.',
     )
     speed_m_s: float = Field(default=0.25, gt=0, le=0.4, description="Kinematic stand-in's speed.")
     stale_timeout_s: float = Field(default=0.5, gt=0)
@@ -43,8 +54,26 @@ class ExecutorSettings(ServiceSettings):
         " wall: also every 8 ms of wall time between targets (real time: servoJ at 125 Hz).",
     )
     min_clearance_m: float = Field(default=Limits.min_clearance_m, gt=0, description="Robot to the person.")
+    idle_release_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="Release an idle cell's simulation worlds after this long without a target"
+        " (memory); reloaded on the next target.",
+    )
     scene: Path = DEFAULT_SCENE
     library_cache: Path = DEFAULT_CACHE
+
+    @field_validator("cell_modes")
+    @classmethod
+    def _known_modes(cls, value: dict[str, str]) -> dict[str, str]:
+        for pattern, mode in value.items():
+            if mode not in MODES:
+                raise ValueError(f"cell_modes[{pattern!r}] = {mode!r}: a mode is one of {', '.join(MODES)}")
+        return value
+
+    def mode_of(self, cell: str) -> Mode:
+        """The mode of ``cell``'s robot: the first ``cell_modes`` pattern it matches, else ``mode``."""
+        return cast(Mode, for_cell(cell, self.cell_modes, self.mode))
 
 
 Robot = UR5Executor | KinematicExecutor
@@ -57,11 +86,56 @@ def load_library(settings: ExecutorSettings) -> Library | None:
     return load_or_build(load_scene(settings.scene), settings.library_cache, limits)
 
 
+def make_robot(settings: ExecutorSettings, scene: Scene, library: Library | None, cell: str) -> Robot:
+    """``cell``'s robot as these settings have it (the evaluation's in-process chain uses it too)."""
+    if library is None:
+        return KinematicExecutor(scene, settings.speed_m_s, settings.stale_timeout_s)
+    limits = Limits(min_clearance_m=settings.min_clearance_m)
+    return UR5Executor(scene, library, settings.mode_of(cell), settings.stale_timeout_s, limits)
+
+
+def event_fields(event: Event) -> dict[str, Any]:
+    """An ``ExecutorEvent``'s fields (the evaluation's in-process chain records the same)."""
+    return {
+        "event": event.kind,
+        "point_from": event.point_from,
+        "point_to": event.point_to,
+        "detail": event.detail,
+        "at_stamp": event.at,
+        "via": event.via,
+    }
+
+
+def state_fields(robot: Robot, snap: RobotSnapshot) -> dict[str, Any]:
+    """A ``RobotState``'s fields after a step (the in-process chain records the same)."""
+    pose = snap.tcp_pose
+    return {
+        "executor": robot.name,
+        "joints": snap.joints,
+        "joint_velocities": snap.joint_velocities,
+        "tcp_position": tuple(pose[:3]) if pose else snap.prop,
+        "tcp_orientation": tuple(Rotation.from_rotvec(pose[3:]).as_quat()) if pose else None,
+        "prop_position": snap.prop,
+        "segment_from": snap.segment_from,
+        "segment_to": snap.segment_to,
+        "target": snap.target,
+        "moving": snap.moving,
+        "human_distance_m": snap.human_distance_m,
+        "mode": robot.mode if isinstance(robot, UR5Executor) else None,
+        "prop_path_m": snap.prop_path_m,
+    }
+
+
 def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
     scene = load_scene(settings.scene)
     library = load_library(settings)  # from the cache: built in ``prepare`` if it was missing
     robots: dict[str, Robot] = {}
     last: dict[str, tuple[TargetDecision, Received, float]] = {}  # cell → last target, its wall time
+    # the idle loop's cells: a UR5 cell is run between targets until it holds (after a hold nothing
+    # happens before a new target, which adds it again); a held cell waits in ``releases`` (by the
+    # wall time its worlds are freed) until its last target is ``idle_release_s`` old
+    running: set[str] = set()
+    releases: list[tuple[float, str, float]] = []  # heap of (release wall time, cell, its target's)
     states = CellPublishers(node, keys.EXECUTOR_STATE)
     events = CellPublishers(node, keys.EXECUTOR_EVENT)
 
@@ -72,62 +146,52 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
 
     node.at_close(close_robots)
 
-    def new_robot() -> Robot:
-        if library is None:
-            return KinematicExecutor(scene, settings.speed_m_s, settings.stale_timeout_s)
-        limits = Limits(min_clearance_m=settings.min_clearance_m)
-        return UR5Executor(scene, library, settings.mode, settings.stale_timeout_s, limits)
+    def new_robot(cell: str) -> Robot:
+        return make_robot(settings, scene, library, cell)
 
     def publish_events(target: TargetDecision, received: Received, happened: tuple[Event, ...]) -> None:
         for event in happened:
-            events.answer(
-                target,
-                received,
-                event=event.kind,
-                point_from=event.point_from,
-                point_to=event.point_to,
-                detail=event.detail,
-            )
+            events.answer(target, received, **event_fields(event))
 
     def on_target(target: TargetDecision, received: Received) -> None:
         robot = robots.get(target.cell)
         if robot is None:
-            robot = robots[target.cell] = new_robot()
+            robot = robots[target.cell] = new_robot(target.cell)
         try:
             snap = robot.step(target.stamp, target.point)
         except ValueError as err:
             node.reject(received.key, DecodeError("out_of_order", str(err)))
             return
         last[target.cell] = (target, received, time.monotonic())
+        if isinstance(robot, UR5Executor):
+            running.add(target.cell)
         publish_events(target, received, snap.events)
-        pose = snap.tcp_pose
-        states.answer(
-            target,
-            received,
-            executor=robot.name,
-            joints=snap.joints,
-            joint_velocities=snap.joint_velocities,
-            tcp_position=tuple(pose[:3]) if pose else snap.prop,
-            tcp_orientation=tuple(Rotation.from_rotvec(pose[3:]).as_quat()) if pose else None,
-            prop_position=snap.prop,
-            segment_from=snap.segment_from,
-            segment_to=snap.segment_to,
-            target=snap.target,
-            moving=snap.moving,
-            human_distance_m=snap.human_distance_m,
-        )
+        states.answer(target, received, **state_fields(robot, snap))
 
     def on_idle() -> None:
         """Between targets: in ``wall`` mode run the arms' control loops up to now (session time
         estimated from the last target's stamp and the wall time since); in either mode hold a
-        robot whose last target went stale while no new one came."""
-        for cell, (target, received, wall) in last.items():
+        robot whose last target went stale while no new one came. A held robot leaves the loop;
+        once its last target is ``idle_release_s`` old its simulation worlds are freed (the robot
+        is kept: a new target goes on from the same joints, the worlds made again)."""
+        for cell in list(running):
+            target, received, wall = last[cell]
             robot = robots[cell]
-            if not isinstance(robot, UR5Executor):
-                continue
-            now = target.stamp + time.monotonic() - wall
-            happened = robot.advance(now) if settings.clock == "wall" else robot.hold_if_stale(now)
-            publish_events(target, received, happened)
+            assert isinstance(robot, UR5Executor)
+            if not robot.holding:
+                now = target.stamp + time.monotonic() - wall
+                happened = robot.advance(now) if settings.clock == "wall" else robot.hold_if_stale(now)
+                publish_events(target, received, happened)
+            if robot.holding:
+                running.discard(cell)
+                heapq.heappush(releases, (wall + settings.idle_release_s, cell, wall))
+        now_wall = time.monotonic()
+        while releases and releases[0][0] <= now_wall:
+            _, cell, wall = heapq.heappop(releases)
+            robot = robots[cell]
+            # only if no target came since it was held (a newer one re-queues it when it holds)
+            if cell not in running and last[cell][2] == wall and isinstance(robot, UR5Executor):
+                robot.release_geometry()
 
     node.subscribe(keys.SELECTOR_TARGET, on_target)
     return on_idle

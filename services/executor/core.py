@@ -24,6 +24,8 @@ class Event:
     point_from: int | None
     point_to: int | None
     detail: str = ""
+    at: float | None = None  # session time of the control period it happened in, s
+    via: tuple[int, ...] = ()  # segment_start: safe points the segment's route passes through
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,7 @@ class RobotSnapshot:
     joints: tuple[float, ...] | None = None  # a jointed robot's: positions, rad
     joint_velocities: tuple[float, ...] | None = None  # rad/s
     tcp_pose: tuple[float, ...] | None = None  # x, y, z, rx, ry, rz in the robot base frame (UR's)
+    prop_path_m: float | None = None  # path length of the prop since the robot started, m
 
 
 class KinematicExecutor:
@@ -54,6 +57,7 @@ class KinematicExecutor:
         self.segment: tuple[int | None, int] | None = None
         self.last_stamp: float | None = None
         self.holding = False
+        self.path_m = 0.0  # the prop's path length (the sum of its straight moves)
 
     def step(self, stamp: float, target: int) -> RobotSnapshot:
         goal = self.scene.point(target).position
@@ -66,8 +70,8 @@ class KinematicExecutor:
             raise ValueError(f"stamp {stamp} before the previous {self.last_stamp}")
         if dt > self.stale_timeout_s:
             if not self.holding:
-                events.append(Event("hold", self.at_point, target, f"no target for {dt:.3f} s"))
-            events.append(Event("resume", self.at_point, target, "fresh target"))
+                events.append(Event("hold", self.at_point, target, f"no target for {dt:.3f} s", stamp))
+            events.append(Event("resume", self.at_point, target, "fresh target", stamp))
             dt = 0.0  # never move on the stale interval
         self.holding = False
         self.last_stamp = stamp
@@ -75,17 +79,19 @@ class KinematicExecutor:
             if math.dist(self.prop, goal) > ARRIVAL_TOLERANCE_M:
                 self.segment = (self.at_point, target)
                 self.at_point = None
-                events.append(Event("segment_start", self.segment[0], target))
+                events.append(Event("segment_start", self.segment[0], target, at=stamp))
         remaining = math.dist(self.prop, goal)
         travel = self.speed * dt
+        before = self.prop
         if remaining <= travel or remaining <= ARRIVAL_TOLERANCE_M:
             if self.at_point != target:
-                events.append(Event("arrived", self.segment[0] if self.segment else None, target))
+                events.append(Event("arrived", self.segment[0] if self.segment else None, target, at=stamp))
             self.prop, self.at_point, self.segment = goal, target, None
         else:
             f = travel / remaining
             self.prop = tuple(p + (g - p) * f for p, g in zip(self.prop, goal, strict=True))  # type: ignore[assignment]
         assert self.prop is not None
+        self.path_m += math.dist(before, self.prop)
         return RobotSnapshot(
             prop=self.prop,
             moving=self.segment is not None,
@@ -94,4 +100,5 @@ class KinematicExecutor:
             target=target,
             human_distance_m=self.scene.human_distance(self.prop),
             events=tuple(events),
+            prop_path_m=self.path_m,
         )

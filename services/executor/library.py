@@ -23,6 +23,7 @@ import hashlib
 import itertools
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -30,9 +31,15 @@ import numpy as np
 
 from schemas.scene import Scene
 from services.executor import ur5
-from services.executor.robot import CONTROL_HZ, SimUR5, point_configurations, presentation_pose
+from services.executor.robot import (
+    CONTROL_HZ,
+    ClearanceBound,
+    SimUR5,
+    point_configurations,
+    presentation_pose,
+)
 
-LIBRARY_VERSION = 3
+LIBRARY_VERSION = 4  # 4: each segment's route (the safe points it passes through) is kept
 DEFAULT_CACHE = Path(__file__).resolve().parents[2] / "run" / "cache"  # not in git; one build per clone
 
 
@@ -54,6 +61,7 @@ class Segment:
     t: np.ndarray  # sample times at 125 Hz, s (last = duration)
     q: np.ndarray  # joint positions at those times, rad
     min_clearance_m: float
+    via: tuple[int, ...] = ()  # safe points the route passes through (two prop lines by way of one)
 
     @property
     def duration_s(self) -> float:
@@ -159,9 +167,21 @@ def _parameterise(
 def peak_tcp_speed(scene: Scene, t: np.ndarray, q: np.ndarray, rate_hz: float = 1000.0) -> float:
     """Largest TCP speed of a sampled trajectory, resampled at ``rate_hz`` (linear in joints)."""
     fine = np.arange(0.0, t[-1], 1.0 / rate_hz)
+    if len(fine) <= 1:
+        return 0.0
     joints = np.column_stack([np.interp(fine, t, q[:, j]) for j in range(6)])
-    tcp = tcp_positions(scene, joints)
-    return float((np.linalg.norm(np.diff(tcp, axis=0), axis=1) * rate_hz).max()) if len(fine) > 1 else 0.0
+    # every step's speed from the position-only FK (equal to ``tcp_positions``' to ~1e-12 m/s),
+    # then the steps that can be the fastest from ``tcp_positions`` (row by row the same values
+    # as on the whole array): the exact peak at a fraction of the cost
+    fast = ur5.point_positions(joints, scene.prop_offset)
+    approx = np.linalg.norm(fast[1:] - fast[:-1], axis=1) * rate_hz
+    steps = np.flatnonzero(approx >= approx.max() - PEAK_MARGIN_M_S)
+    ends = tcp_positions(scene, joints[np.concatenate([steps, steps + 1])])
+    before, after = ends[: len(steps)], ends[len(steps) :]
+    return float((np.linalg.norm(after - before, axis=1) * rate_hz).max())
+
+
+PEAK_MARGIN_M_S = 1e-8  # far above the two FKs' difference in a 1 kHz step's speed (~1e-12 m/s)
 
 
 def time_parameterise(
@@ -179,20 +199,86 @@ def time_parameterise(
     raise RuntimeError(f"could not keep the TCP under {speed} m/s (peak {peak:.4f})")
 
 
-def _path_check(sim: SimUR5, scene: Scene, waypoints: np.ndarray, limits: Limits) -> tuple[float, bool]:
+def _pieces(scene: Scene, waypoints: np.ndarray, step_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """TCP travel between consecutive waypoints and the number of clearance checks each span
+    gets (one every ``step_m``), the FK of all waypoints at once. Where a count could depend on
+    the last bits of the length, the length is recomputed waypoint by waypoint, as it always was."""
+    tcp = tcp_positions(scene, waypoints)
+    lengths = np.linalg.norm(tcp[1:] - tcp[:-1], axis=1)
+    ratio = lengths / step_m
+    for k in np.flatnonzero(np.abs(ratio - np.round(ratio)) < 1e-6):
+        lengths[k] = float(
+            np.linalg.norm(tcp_position(scene, waypoints[k + 1]) - tcp_position(scene, waypoints[k]))
+        )
+    counts = np.maximum(1, np.ceil(lengths / step_m).astype(int))
+    return lengths, counts
+
+
+def _path_check(
+    sim: SimUR5,
+    scene: Scene,
+    waypoints: np.ndarray,
+    limits: Limits,
+    certifier: ClearanceBound | None = None,
+    collision_step_m: float = 0.0,
+    reasons_in_order: bool = True,
+) -> tuple[float, bool]:
     """Smallest human clearance along the path (joint-linear between waypoints, checked every
-    ``check_step_m`` of TCP travel), and whether it self-collides (checked at the waypoints, 2 cm
-    apart: a self-collision check costs ~30 clearance checks)."""
-    clearance, collides = math.inf, False
-    for qa, qb in itertools.pairwise(waypoints):
-        length = float(np.linalg.norm(tcp_position(scene, qb) - tcp_position(scene, qa)))
-        for s in np.linspace(0.0, 1.0, max(1, math.ceil(length / limits.check_step_m)) + 1):
-            sim.place(qa + s * (qb - qa))
-            clearance = min(clearance, sim.human_clearance_m())
-        collides = collides or sim.self_collision()  # at qb
-        if collides or clearance < limits.min_clearance_m:
-            break  # the path is refused either way
-    return clearance, collides
+    ``check_step_m`` of TCP travel), and whether it self-collides (checked at the waypoints —
+    the library's are 2 cm apart — or, with ``collision_step_m``, at waypoints no more than that
+    much TCP travel apart, and at the end: a self-collision check costs ~2 clearance checks).
+    The path is refused at the first span that fails either check: the clearance returned is the
+    smallest up to there. With ``certifier``, clearance checks it certifies are not made (the
+    clearance returned is then the smallest of the measured values and the certified bounds, up
+    to the first pose too close: a lower bound, below the minimum exactly when the path comes
+    too close). With
+    ``reasons_in_order`` off, a path that comes too close is refused without looking for a
+    self-collision before that point (the path is refused either way; only the reason given
+    could differ)."""
+    if len(waypoints) < 2:
+        return math.inf, False
+    minimum = limits.min_clearance_m
+    lengths, counts = _pieces(scene, waypoints, limits.check_step_m)
+    # clearance, span by span, up to the first span that comes too close
+    smallest = np.full(len(lengths), math.inf)  # smallest clearance up to each span
+    last = len(lengths) - 1
+    if certifier is None:
+        clearance = math.inf
+        for k, (qa, qb) in enumerate(itertools.pairwise(waypoints)):
+            for s in np.linspace(0.0, 1.0, int(counts[k]) + 1):
+                sim.place(qa + s * (qb - qa))
+                clearance = min(clearance, sim.human_clearance_m())
+            smallest[k] = clearance
+            if clearance < minimum:
+                last = k
+                break
+    else:  # the same poses, all at once
+        fractions = {c: np.linspace(0.0, 1.0, c + 1) for c in set(counts.tolist())}
+        s = np.concatenate([fractions[c] for c in counts.tolist()])
+        span = np.repeat(np.arange(len(counts)), counts + 1)
+        qa, qb = waypoints[:-1][span], waypoints[1:][span]
+        values = certifier.along(qa + s[:, None] * (qb - qa), minimum)
+        running = np.minimum.accumulate(values)
+        ends = np.cumsum(counts + 1) - 1  # each span's last pose
+        done = np.searchsorted(ends, len(values) - 1)  # the span the check stopped in (or the last)
+        smallest[:done] = running[ends[:done]]
+        smallest[done] = running[-1]
+        if running[-1] < minimum:
+            last = int(done)
+    if smallest[last] < minimum and not reasons_in_order:
+        return float(smallest[last]), False
+    # self-collision at the end of every span up to there (or every collision_step_m of travel)
+    travel = 0.0
+    for k in range(last + 1):
+        travel += float(lengths[k])
+        if k < last and collision_step_m > 0 and travel + float(lengths[k + 1]) <= collision_step_m:
+            continue  # the next waypoint is still within collision_step_m of the last check
+        travel = 0.0
+        qa, qb = waypoints[k], waypoints[k + 1]
+        sim.place(qa + 1.0 * (qb - qa))  # the span's last sample, as placed for its clearance
+        if sim.self_collision():
+            return float(smallest[k]), True
+    return float(smallest[last]), False
 
 
 def plan(
@@ -204,28 +290,32 @@ def plan(
     configurations: dict[int, np.ndarray],
     speed: float,
     limits: Limits,
-) -> tuple[np.ndarray, np.ndarray, float] | str:
-    """A safe trajectory (t, q, clearance) from configuration ``qa`` (prop at ``pa``) to point
-    ``end``, or why there is none. Tried in order: the prop on a straight line; the straight joint
-    path; two prop lines by way of each safe point."""
+    certifier: ClearanceBound | None = None,
+) -> tuple[np.ndarray, np.ndarray, float, tuple[int, ...]] | str:
+    """A safe trajectory (t, q, clearance, via) from configuration ``qa`` (prop at ``pa``) to
+    point ``end``, or why there is none. Tried in order: the prop on a straight line; the
+    straight joint path; two prop lines by way of each safe point (``via``: that point, else
+    empty). With ``certifier`` the clearance checks it certifies are skipped (``_path_check``)."""
     qb, pb = configurations[end], np.array(scene.point(end).position)
-    candidates = itertools.chain(
-        (cartesian_path(scene, qa, pa, pb), np.linspace(qa, qb, _steps(pa, pb) + 1)),
-        (_via(scene, qa, pa, pb, sp.id) for sp in scene.safe if sp.id != end),
+    candidates: Iterator[tuple[np.ndarray | None, tuple[int, ...]]] = itertools.chain(
+        ((cartesian_path(scene, qa, pa, pb), ()), (np.linspace(qa, qb, _steps(pa, pb) + 1), ())),
+        ((_via(scene, qa, pa, pb, sp.id), (sp.id,)) for sp in scene.safe if sp.id != end),
     )
     reasons = []
-    for waypoints in candidates:
+    for waypoints, via in candidates:
         if waypoints is None or not np.allclose(waypoints[-1], qb, atol=1e-6):
             reasons.append("the straight prop line leaves the reach")
             continue
-        clearance, collides = _path_check(sim, scene, waypoints, limits)
+        clearance, collides = _path_check(
+            sim, scene, waypoints, limits, certifier, reasons_in_order=certifier is None
+        )
         if collides:
             reasons.append("self-collision on the way")
         elif clearance < limits.min_clearance_m:
             reasons.append(f"{clearance:.3f} m from the human sphere (< {limits.min_clearance_m} m)")
         else:
             t, q = time_parameterise(scene, waypoints, speed, limits)
-            return t, q, clearance
+            return t, q, clearance, via
     return "; ".join(reasons)
 
 
@@ -239,11 +329,14 @@ def online_segment(
     speed: float,
     limits: Limits,
     jerk_rad_s3: float = 40.0,
+    certifier: ClearanceBound | None = None,
 ) -> Segment | str:
     """A jerk-limited trajectory (ruckig) from the current state (q, qd) to point ``end``, at rest
-    there, keeping the joint limits and the TCP under ``speed``; checked for clearance and
-    self-collision like the library's. Ruckig bounds joints, not the TCP: where the TCP would pass
-    ``speed``, the joint speed bound is lowered by the excess and the trajectory recomputed."""
+    there, keeping the joint limits and the TCP under ``speed``; checked for clearance at every
+    125 Hz sample (with ``certifier``: those it does not certify) and for self-collision every 2 cm
+    of TCP travel and at the end, the library's resolution. Ruckig bounds joints, not the TCP:
+    where the TCP would pass ``speed``, the joint speed bound is lowered by the excess and the
+    trajectory recomputed."""
     from ruckig import InputParameter, Result, Ruckig, Trajectory
 
     qb = configurations[end]
@@ -267,7 +360,9 @@ def online_segment(
         bound = bound * 0.98 * speed / peak
     else:
         return f"could not keep the TCP under {speed} m/s"
-    clearance, collides = _path_check(sim, scene, samples, limits)
+    clearance, collides = _path_check(
+        sim, scene, samples, limits, certifier, collision_step_m=WAYPOINT_SPACING_M, reasons_in_order=False
+    )
     if collides:
         return "self-collision on the way"
     if clearance < limits.min_clearance_m:
@@ -329,7 +424,7 @@ def _save(library: Library, path: Path) -> None:
     segments = []
     for (a, b), seg in library.segments.items():
         arrays[f"t_{a}_{b}"], arrays[f"q_{a}_{b}"] = seg.t, seg.q
-        segments.append([a, b, seg.speed_limit_m_s, seg.min_clearance_m])
+        segments.append([a, b, seg.speed_limit_m_s, seg.min_clearance_m, list(seg.via)])
     for point, q in library.configurations.items():
         arrays[f"config_{point}"] = q
     meta = {"unsafe": [[a, b, why] for (a, b), why in library.unsafe.items()], "segments": segments}
@@ -343,8 +438,8 @@ def _load(path: Path) -> Library:
     with np.load(path) as data:
         meta = json.loads(str(data["meta"]))
         segments = {
-            (a, b): Segment(a, b, speed, data[f"t_{a}_{b}"], data[f"q_{a}_{b}"], clearance)
-            for a, b, speed, clearance in meta["segments"]
+            (a, b): Segment(a, b, speed, data[f"t_{a}_{b}"], data[f"q_{a}_{b}"], clearance, tuple(via))
+            for a, b, speed, clearance, via in meta["segments"]
         }
         configurations = {int(k.split("_")[1]): data[k] for k in data.files if k.startswith("config_")}
     unsafe = {(a, b): why for a, b, why in meta["unsafe"]}

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from schemas.scene import Scene
 from services.executor import ur5
@@ -94,9 +93,38 @@ def point_configurations(scene: Scene, near: np.ndarray = HOME_Q) -> dict[int, n
 
 
 def axis_angle(rotation: np.ndarray) -> tuple[float, float, float]:
-    """A rotation matrix as UR's rotation vector (rx, ry, rz)."""
-    rx, ry, rz = Rotation.from_matrix(rotation).as_rotvec()
-    return (float(rx), float(ry), float(rz))
+    """A rotation matrix as UR's rotation vector (rx, ry, rz): axis times angle, angle in [0, π].
+
+    The angle is atan2(|v|, tr − 1) with v = (r₂₁ − r₁₂, …) = 2 sin θ · axis (accurate at every
+    angle). Below π/2 the vector is v·θ/|v| (θ/|v| → 1/2 as θ → 0); above, where v loses its
+    precision, the axis comes from the symmetric part, (R + Rᵀ)/2 − cos θ·I = (1 − cos θ)·axis·axisᵀ,
+    its sign from v."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation.tolist()
+    vx, vy, vz = r21 - r12, r02 - r20, r10 - r01
+    norm = math.sqrt(vx * vx + vy * vy + vz * vz)  # 2 sin θ
+    trace_1 = r00 + r11 + r22 - 1.0  # 2 cos θ
+    angle = math.atan2(norm, trace_1)
+    if trace_1 >= 0.0:  # θ ≤ π/2
+        scale = angle / norm if norm > 1e-12 else 0.5 + norm * norm / 48.0  # θ/(2 sin θ) ≈ ½ + θ²/12
+        return (vx * scale, vy * scale, vz * scale)
+    cos = trace_1 / 2.0
+    one_minus = 1.0 - cos
+    diagonal = ((r00 - cos) / one_minus, (r11 - cos) / one_minus, (r22 - cos) / one_minus)
+    off = ((r01 + r10) / (2.0 * one_minus), (r02 + r20) / (2.0 * one_minus), (r12 + r21) / (2.0 * one_minus))
+    i = max(range(3), key=lambda k: diagonal[k])
+    if i == 0:
+        k0 = math.sqrt(max(diagonal[0], 0.0))
+        axis = (k0, off[0] / k0, off[1] / k0)
+    elif i == 1:
+        k1 = math.sqrt(max(diagonal[1], 0.0))
+        axis = (off[0] / k1, k1, off[2] / k1)
+    else:
+        k2 = math.sqrt(max(diagonal[2], 0.0))
+        axis = (off[1] / k2, off[2] / k2, k2)
+    length = math.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+    sign = -1.0 if axis[0] * vx + axis[1] * vy + axis[2] * vz < 0.0 else 1.0
+    scale = sign * angle / length
+    return (axis[0] * scale, axis[1] * scale, axis[2] * scale)
 
 
 _URDF_DIR = tempfile.TemporaryDirectory(prefix="hapticflow-ur5-")  # removed at exit
@@ -111,45 +139,78 @@ def _urdf_for(prop_offset: tuple[float, float, float]) -> Path:
 
 class SimUR5:
     """The UR5 in pybullet (DIRECT, headless), positions set kinematically as a position-controlled
-    arm tracks them; self-collision and the human sphere are in the same world for checks."""
+    arm tracks them; self-collision and the human sphere are in the same world for checks. The
+    pybullet world is made on first use (an arm only driven, never asked for geometry, needs none)."""
 
     def __init__(self, scene: Scene, q0: np.ndarray = HOME_Q, urdf_dir: Path | None = None) -> None:
         import pybullet as pb
 
         self.pb = pb
         self.scene = scene
-        self.client = pb.connect(pb.DIRECT)
+        self._urdf_dir = urdf_dir
+        self._client: int | None = None
+        self.q = np.array(q0, dtype=float)
+        self.qd = np.zeros(6)
+        self.time_s = 0.0
+        self._applied: tuple[bytes, bytes] | None = None  # the (q, qd) pybullet holds
+
+    def _connect(self) -> int:
+        pb, scene = self.pb, self.scene
+        client = pb.connect(pb.DIRECT)
         path = (
-            ur5.write_urdf(urdf_dir / "ur5.urdf", scene.prop_offset)
-            if urdf_dir is not None
+            ur5.write_urdf(self._urdf_dir / "ur5.urdf", scene.prop_offset)
+            if self._urdf_dir is not None
             else _urdf_for(scene.prop_offset)
         )
         base = base_transform(scene)
         orientation = pb.getQuaternionFromEuler((0.0, 0.0, scene.robot.yaw_rad))
-        self.body = pb.loadURDF(
+        self._body = pb.loadURDF(
             str(path),
             basePosition=tuple(base[:3, 3]),
             baseOrientation=orientation,
             useFixedBase=True,
             flags=pb.URDF_USE_SELF_COLLISION,
-            physicsClientId=self.client,
+            physicsClientId=client,
         )
-        self.links = {
-            pb.getJointInfo(self.body, j, physicsClientId=self.client)[12].decode(): j
-            for j in range(pb.getNumJoints(self.body, physicsClientId=self.client))
+        self._links = {
+            pb.getJointInfo(self._body, j, physicsClientId=client)[12].decode(): j
+            for j in range(pb.getNumJoints(self._body, physicsClientId=client))
         }
         # chain segment of each pybullet link index: base −1 → 0, link k → k, flange and prop → 6
-        self._segment = {-1: 0, **{j: min(j + 1, 6) for j in self.links.values()}}
-        human = pb.createCollisionShape(
-            pb.GEOM_SPHERE, radius=scene.human.radius, physicsClientId=self.client
-        )
-        self.human = pb.createMultiBody(
-            0, human, basePosition=scene.human.centre, physicsClientId=self.client
-        )
-        self.q = np.array(q0, dtype=float)
-        self.qd = np.zeros(6)
-        self.time_s = 0.0
-        self._apply()
+        self._segment = {-1: 0, **{j: min(j + 1, 6) for j in self._links.values()}}
+        # the link pairs a self-collision is between: with geometry, not neighbours in the chain
+        solid = [j for j in self._segment if pb.getCollisionShapeData(self._body, j, physicsClientId=client)]
+        self._collision_pairs = [
+            (a, b) for a in solid for b in solid if a < b and abs(self._segment[a] - self._segment[b]) > 1
+        ]
+        human = pb.createCollisionShape(pb.GEOM_SPHERE, radius=scene.human.radius, physicsClientId=client)
+        self._human = pb.createMultiBody(0, human, basePosition=scene.human.centre, physicsClientId=client)
+        self._client = client
+        self._applied = None
+        return client
+
+    def _world(self) -> int:
+        """The pybullet client, the world made on first use."""
+        return self._connect() if self._client is None else self._client
+
+    @property
+    def client(self) -> int:
+        return self._world()
+
+    @property
+    def body(self) -> int:
+        self._world()
+        return self._body
+
+    @property
+    def human(self) -> int:
+        self._world()
+        return self._human
+
+    @property
+    def links(self) -> dict[str, int]:
+        self._world()
+        return self._links
 
     # -- ur_rtde-shaped calls -------------------------------------------------------------------
 
@@ -167,11 +228,11 @@ class SimUR5:
         if time <= 0:
             raise ValueError(f"servoJ time must be positive, got {time}")
         target = np.asarray(q, dtype=float)
-        step = np.clip(target - self.q, -ur5.JOINT_SPEED_RAD_S * time, ur5.JOINT_SPEED_RAD_S * time)
+        limit = ur5.JOINT_SPEED_RAD_S * time
+        step = np.minimum(np.maximum(target - self.q, -limit), limit)  # np.clip's values, faster
         self.qd = step / time
         self.q = self.q + step
-        self.time_s += time
-        self._apply()
+        self.time_s += time  # pybullet follows on the next geometry query (``_sync``)
         return True
 
     def moveJ(self, q: list[float], speed: float = 1.05, acceleration: float = 1.4) -> bool:
@@ -216,7 +277,6 @@ class SimUR5:
             self.servoJ(list(self.q + moved), time=t - previous)
             previous = t
         self.qd = np.zeros(6)
-        self._apply()
 
     def getActualQ(self) -> list[float]:
         return [float(v) for v in self.q]
@@ -225,9 +285,9 @@ class SimUR5:
         return [float(v) for v in self.qd]
 
     def getActualTCPPose(self) -> list[float]:
-        """The prop centre (the TCP) in the robot base frame, with UR's rotation vector."""
-        t = ur5.forward(self.q)
-        tcp = t @ ur5.pose(self.scene.prop_offset, np.eye(3))
+        """The prop centre (the TCP) in the robot base frame, with UR's rotation vector (the prop
+        frame is the flange's, moved by the prop offset)."""
+        tcp = ur5.forward(self.q) @ ur5.pose(self.scene.prop_offset, np.eye(3))
         return [*map(float, tcp[:3, 3]), *axis_angle(tcp[:3, :3])]
 
     # -- simulation ---------------------------------------------------------------------------
@@ -240,6 +300,7 @@ class SimUR5:
 
     def link_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """World position and rotation of a URDF link (pybullet's own forward kinematics)."""
+        self._sync()
         state = self.pb.getLinkState(
             self.body, self.links[name], computeForwardKinematics=True, physicsClientId=self.client
         )
@@ -252,20 +313,116 @@ class SimUR5:
 
     def human_clearance_m(self) -> float:
         """Shortest distance from any robot link (prop included) to the human sphere."""
+        self._sync()
         closest = self.pb.getClosestPoints(self.body, self.human, 10.0, physicsClientId=self.client)
         return min((c[8] for c in closest), default=math.inf)
 
     def self_collision(self) -> bool:
         """Contact between links that are not neighbours in the chain (flange and prop are rigid
-        parts of the last link)."""
-        contacts = self.pb.getClosestPoints(self.body, self.body, 0.0, physicsClientId=self.client)
-        return any(abs(self._segment[c[3]] - self._segment[c[4]]) > 1 for c in contacts)
+        parts of the last link). Asked pair by pair: the same contacts as one query of the whole
+        body filtered to these pairs, without computing the neighbours' overlaps (~6× faster)."""
+        self._sync()
+        pb, client = self.pb, self._world()
+        body = self._body
+        return any(
+            pb.getClosestPoints(body, body, 0.0, a, b, physicsClientId=client)
+            for a, b in self._collision_pairs
+        )
+
+    def release(self) -> None:
+        """Free the pybullet world (memory) and keep the arm's state (joints, velocities, time):
+        the next geometry query makes the world again and puts the arm back at its joints, so
+        every answer is the one the old world would have given (bodies, links and collision pairs
+        are all made anew by ``_connect``; geometry depends only on the joints)."""
+        if self._client is not None:
+            self.pb.disconnect(self._client)
+        self._client = None
+        self._applied = None
 
     def close(self) -> None:
-        self.pb.disconnect(self.client)
+        self.release()
+
+    def _sync(self) -> None:
+        """Put pybullet at the arm's (q, qd) if it is not there yet (motion commands only set
+        them: the simulated arm's time does not need pybullet, its geometry queries do)."""
+        if self._applied != (self.q.tobytes(), self.qd.tobytes()):
+            self._apply()
 
     def _apply(self) -> None:
+        client = self._world()
         for j in range(6):
             self.pb.resetJointState(
-                self.body, j, float(self.q[j]), float(self.qd[j]), physicsClientId=self.client
+                self._body, j, float(self.q[j]), float(self.qd[j]), physicsClientId=client
             )
+        self._applied = (self.q.tobytes(), self.qd.tobytes())
+
+
+class ClearanceBound:
+    """Clearance checks on ``sim`` that pybullet need not make: a pose is certified to keep the
+    arm at least ``threshold`` from the human sphere when a pose measured before bounds it so.
+
+    No point of the arm moves more than Σ_k r_k·|q_k − q′_k| between two configurations
+    (``ur5.reach_bounds``, r₁ ≈ 1.46 m with the 0.15 m prop), so neither does its distance to the
+    (fixed) sphere: clearance(q) ≥ clearance(q′) − Σ_k r_k·|q_k − q′_k|. A pose whose bound from
+    one of the last few measured poses is at least the threshold (plus 1 mm for pybullet's
+    numerics) passes without a query; any other is measured. A certified pose would have passed
+    the real check, so every decision is the one the real checks make."""
+
+    MARGIN_M = 1e-3
+    QUERY_M = 10.0  # ``human_clearance_m``'s search distance: an ``inf`` clearance is at least this
+
+    def __init__(self, sim: SimUR5, keep: int = 6) -> None:
+        self.sim = sim
+        self.reach = ur5.reach_bounds(sim.scene.prop_offset)
+        self.keep = keep
+        self._q = np.empty((0, 6))
+        self._clearance = np.empty(0)
+        self.measured = 0  # pybullet queries made (for profiling)
+        self.certified = 0
+
+    def lower_bound(self, q: np.ndarray) -> float:
+        """The best bound on the clearance at ``q`` from the measured poses (−inf if none)."""
+        if not len(self._clearance):
+            return -math.inf
+        return float((self._clearance - np.abs(self._q - q) @ self.reach).max())
+
+    def measure(self, q: np.ndarray) -> float:
+        """The clearance at ``q`` from pybullet (the sim is placed there), remembered."""
+        self.sim.place(q)
+        clearance = self.sim.human_clearance_m()
+        self.measured += 1
+        self._q = np.vstack([self._q[-(self.keep - 1) :], np.asarray(q, dtype=float)])
+        self._clearance = np.append(self._clearance[-(self.keep - 1) :], min(clearance, self.QUERY_M))
+        return clearance
+
+    def along(self, poses: np.ndarray, threshold: float) -> np.ndarray:
+        """The clearance of (N, 6) poses, in order, as the checks would take them: each pose
+        certified (its value then the bound, ≥ ``threshold``) or measured, stopping after the
+        first measured below ``threshold``; the values up to there. A value is below
+        ``threshold`` exactly when the pose's real clearance is. (Each pose's bound counts every
+        pose measured before it in the run, not only the last few.)"""
+        n = len(poses)
+        values = np.empty(n)
+        if len(self._clearance):
+            bounds = (
+                self._clearance[:, None] - np.abs(poses[None, :, :] - self._q[:, None, :]) @ self.reach
+            ).max(0)
+        else:
+            bounds = np.full(n, -math.inf)
+        i, needed = 0, threshold + self.MARGIN_M
+        while i < n:
+            short = np.flatnonzero(bounds[i:] < needed)
+            j = i + int(short[0]) if len(short) else n
+            values[i:j] = bounds[i:j]
+            self.certified += j - i
+            if j == n:
+                break
+            values[j] = clearance = self.measure(poses[j])
+            if clearance < threshold:
+                return values[: j + 1]
+            rest = poses[j + 1 :]
+            bounds[j + 1 :] = np.maximum(
+                bounds[j + 1 :], min(clearance, self.QUERY_M) - np.abs(rest - poses[j]) @ self.reach
+            )
+            i = j + 1
+        return values

@@ -24,6 +24,8 @@ JOINT_SPEED_RAD_S = math.radians(180.0)
 MASSES = (4.0, 3.7, 8.393, 2.275, 1.219, 1.219, 0.1879)
 LINK_RADIUS_M = (0.075, 0.06, 0.06, 0.05, 0.045, 0.045, 0.04)
 JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+PROP_SIZE_M = 0.08  # edge of the prop block
+STEM_RADIUS_M = 0.015  # the stem from the flange to the prop block
 
 
 def dh_row(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
@@ -60,6 +62,73 @@ def forward_many(q: np.ndarray) -> np.ndarray:
         row[:, 3, 3] = 1.0
         t = t @ row
     return t
+
+
+def point_position(
+    q: np.ndarray | list[float] | tuple[float, ...], point: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """A point fixed in the flange frame, in the base frame: ``forward(q) @ point``, position
+    only, in plain floats (a few µs: for per-period bookkeeping, not for planning)."""
+    x, y, z = point
+    for i in range(5, -1, -1):
+        ct, st = math.cos(q[i]), math.sin(q[i])
+        ca, sa = _COS_ALPHA[i], _SIN_ALPHA[i]
+        x, y, z = (
+            ct * x - st * ca * y + st * sa * z + A[i] * ct,
+            st * x + ct * ca * y - ct * sa * z + A[i] * st,
+            sa * y + ca * z + D[i],
+        )
+    return x, y, z
+
+
+def point_positions(q: np.ndarray, point: tuple[float, float, float]) -> np.ndarray:
+    """``point_position`` for (N, 6) configurations at once, (N, 3): several times faster than
+    ``forward_many`` (3-vectors, not 4×4 products) and equal to it to rounding."""
+    q = np.atleast_2d(q)
+    # a point on the last joint's axis (the prop centre) does not turn with it: no cos, sin there
+    on_axis = point[0] == 0.0 and point[1] == 0.0 and A[5] == 0.0
+    turning = q[:, :5] if on_axis else q
+    cos, sin = np.cos(turning), np.sin(turning)
+    x, y, z = (np.full(len(q), c, dtype=float) for c in point)
+    for i in range(5, -1, -1):
+        if i == 5 and on_axis:
+            x, y, z = x, y, z + D[5]  # x = y = 0: the turn leaves the point where it is
+            continue
+        ct, st = cos[:, i], sin[:, i]
+        # the rotation about x by α (exactly 0 or ±π/2 in the CB3 table: a swap of y and z)
+        if ALPHA[i] == 0.0:
+            u, w = y, z
+        elif ALPHA[i] == math.pi / 2:
+            u, w = -z, y
+        elif ALPHA[i] == -math.pi / 2:
+            u, w = z, -y
+        else:
+            u, w = _COS_ALPHA[i] * y - _SIN_ALPHA[i] * z, _SIN_ALPHA[i] * y + _COS_ALPHA[i] * z
+        if A[i] != 0.0:
+            x = x + A[i]
+        x, y, z = ct * x - st * u, st * x + ct * u, w + D[i] if D[i] != 0.0 else w
+    return np.column_stack([x, y, z])
+
+
+_COS_ALPHA = tuple(math.cos(a) for a in ALPHA)
+_SIN_ALPHA = tuple(math.sin(a) for a in ALPHA)
+
+
+def reach_bounds(prop_offset: tuple[float, float, float], prop_size_m: float = PROP_SIZE_M) -> np.ndarray:
+    """r_k (k = 1…6): an upper bound on the distance from joint k's axis to any point of what the
+    joint moves (links k…6, flange, stem and prop block of ``urdf``), in every configuration.
+
+    A point P of link m ≥ k lies within its part's radius of a point C on that link's fixed
+    offset (the cylinder's axis), and C is reached from joint k's origin O_k along the chain's
+    offsets k…m, so |P − O_k| ≤ Σ_{i≥k} |(a_i, d_i)| + radius; the prop block's points lie within
+    its half-diagonal of its centre, |prop_offset| beyond the flange. O_k is on the axis, so the
+    distance to the axis is at most |P − O_k|. 5 cm more covers pybullet's collision margins.
+    So when the joints move from q to q′ (along the straight joint line), no point of the arm
+    moves more than Σ_k r_k·|q′_k − q_k|, and neither does any distance to a fixed obstacle."""
+    chain = np.cumsum([math.hypot(A[i], D[i]) for i in range(6)][::-1])[::-1]  # Σ_{i≥k}
+    offset = math.hypot(*prop_offset)
+    part = max(offset + math.sqrt(3) * prop_size_m / 2, offset + STEM_RADIUS_M, *LINK_RADIUS_M[1:])
+    return chain + part + 0.05
 
 
 def pose(position: tuple[float, float, float] | np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -123,7 +192,7 @@ def _origin(t: np.ndarray) -> str:
     return f'<origin xyz="{x:.9f} {y:.9f} {z:.9f}" rpy="{roll:.12f} {pitch:.12f} {yaw:.12f}"/>'
 
 
-def urdf(prop_offset: tuple[float, float, float], prop_size_m: float = 0.08) -> str:
+def urdf(prop_offset: tuple[float, float, float], prop_size_m: float = PROP_SIZE_M) -> str:
     """The UR5 with a six-sided prop block fixed on the flange at ``prop_offset`` (flange frame).
 
     Links: ``base_link`` (= DH frame 0), ``link1`` … ``link6`` (as above), ``flange`` (DH frame 6)
@@ -167,7 +236,9 @@ def urdf(prop_offset: tuple[float, float, float], prop_size_m: float = 0.08) -> 
     s = prop_size_m / 2
     ox, oy, oz = prop_offset
     stem = (
-        _cylinder(0.015, np.zeros(3), np.array(prop_offset)) if math.dist(prop_offset, (0, 0, 0)) > s else ""
+        _cylinder(STEM_RADIUS_M, np.zeros(3), np.array(prop_offset))
+        if math.dist(prop_offset, (0, 0, 0)) > s
+        else ""
     )
     block = (
         f'<visual><origin xyz="{ox} {oy} {oz}"/><geometry><box size="{2 * s} {2 * s} {2 * s}"/></geometry>'

@@ -15,6 +15,15 @@ or where braking from it would end — is not commanded: the arm is stopped (``s
 protective stop, said on the event stream; motion resumes only toward a new target. The arm
 is driven only through ur_rtde-shaped calls (``RobotInterface``); geometry comes from a pybullet
 twin placed at its actual joints, so a real UR5 can be driven the same way.
+
+Events carry the session time of the control period they happened in (``Event.at``: the tick
+at which the period's command goes out; an arrival at the tick the arm is there), and a
+starting segment its library route (``Event.via``). The snapshot carries the prop's path
+length since the robot started (``prop_path_m``), summed period by period.
+
+Cost: the twin's clearance checks are skipped where ``ClearanceBound`` certifies them (the arm
+cannot have come closer than the joint motion since a measured pose allows), so every decision
+is the one the checks would make; geometry of a snapshot at unchanged joints is reused.
 """
 
 from __future__ import annotations
@@ -25,9 +34,10 @@ from typing import Literal
 import numpy as np
 
 from schemas.scene import Scene
+from services.executor import ur5
 from services.executor.core import Event, RobotSnapshot
 from services.executor.library import Library, Limits, Segment, online_segment, plan, zone_speed
-from services.executor.robot import CONTROL_HZ, RobotInterface, SimUR5
+from services.executor.robot import CONTROL_HZ, ClearanceBound, RobotInterface, SimUR5
 
 PERIOD_S = 1.0 / CONTROL_HZ
 # servoJ's (speed, acceleration, time, lookahead_time, gain) as ur_rtde takes them; UR ignores speed
@@ -58,6 +68,7 @@ class UR5Executor:
         # planning checks) comes from a twin placed at the arm's actual joints
         self.robot: RobotInterface | None = None
         self.twin: SimUR5 | None = None
+        self.bound: ClearanceBound | None = None  # the twin's clearance checks pybullet need not make
         self.at_point: int | None = None
         self.segment: Segment | None = None
         self.segment_t = 0.0  # time into the segment, s
@@ -68,6 +79,12 @@ class UR5Executor:
         self.stopped = False  # a protective stop: no motion until a new target
         self.preempt_to: int | None = None  # preempt: a target to replan to as soon as it is safe
         self.preempt_wait = 0  # control periods until the next try
+        self.prop_path_m = 0.0  # the prop's path length since the robot started, m
+        self._path_q: list[float] | None = None  # joints where the path length was last taken
+        self._path_p: tuple[float, float, float] | None = None  # the prop there (base frame)
+        # the last snapshot's geometry by its joints: (joints, prop, tcp pose, human distance)
+        self._geometry: tuple[tuple[float, ...], tuple[float, float, float], tuple[float, ...], float] | None
+        self._geometry = None
 
     def step(self, stamp: float, target: int) -> RobotSnapshot:
         if target not in self.library.configurations:
@@ -76,7 +93,10 @@ class UR5Executor:
         if self.robot is None:  # the robot starts where it is first sent
             self.robot = SimUR5(self.scene, self.library.configurations[target])
             self.twin = SimUR5(self.scene)
+            self.bound = ClearanceBound(self.twin)
             self.at_point, self.clock, self.last_target_stamp = target, stamp, stamp
+            self._path_q = self.robot.getActualQ()
+            self._path_p = ur5.point_position(self._path_q, self.scene.prop_offset)
         assert self.clock is not None and self.last_target_stamp is not None
         if stamp < self.clock:
             if stamp < (self.last_target_stamp or stamp):
@@ -87,9 +107,9 @@ class UR5Executor:
             # interval is not bridged by motion
             self._advance(self.last_target_stamp + self.stale_timeout_s, events)
             if not self.holding:
-                events.append(Event("hold", self.at_point, self.latest, "target stale: holding"))
+                events.append(Event("hold", self.at_point, self.latest, "target stale: holding", self.clock))
             self._halt()
-            events.append(Event("resume", self.at_point, target, "fresh target"))
+            events.append(Event("resume", self.at_point, target, "fresh target", stamp))
             self.clock = stamp
         self._advance(stamp, events)  # up to this target's stamp the previous target holds
         self.holding = False
@@ -130,7 +150,15 @@ class UR5Executor:
         self._advance(self.last_target_stamp + self.stale_timeout_s, [])
         self._halt()
         self.holding = True
-        return (Event("hold", self.at_point, self.latest, "target stale: holding"),)
+        return (Event("hold", self.at_point, self.latest, "target stale: holding", self.clock),)
+
+    def release_geometry(self) -> None:
+        """Free the simulation worlds (an idle robot's memory); the next geometry query makes them
+        again, the arm where it was, so everything after is as if they had never been freed. The
+        clearance bound keeps its measured poses: clearances, not pybullet ids, valid in any world."""
+        for sim in (self.robot, self.twin):
+            if isinstance(sim, SimUR5):
+                sim.release()
 
     def close(self) -> None:
         for sim in (self.robot, self.twin):
@@ -148,10 +176,12 @@ class UR5Executor:
             self.segment = self._plan_from_here(self.latest)
             if self.segment is None:
                 self.stopped = True
-                events.append(Event("hold", None, self.latest, f"no safe path from here to {self.latest}"))
+                events.append(
+                    Event("hold", None, self.latest, f"no safe path from here to {self.latest}", self.clock)
+                )
                 return
         self.segment_t = 0.0
-        events.append(Event("segment_start", self.at_point, self.latest))
+        events.append(Event("segment_start", self.at_point, self.latest, at=self.clock, via=self.segment.via))
         self.at_point = None
 
     def _try_preempt(self, events: list[Event]) -> None:
@@ -193,12 +223,14 @@ class UR5Executor:
             self.library.configurations,
             speed,
             self.limits,
+            certifier=self.bound,
         )
         if isinstance(found, str):
             return False  # not from here: the segment goes on
         interrupted = self.segment
         self.segment, self.segment_t = found, 0.0
-        events.append(Event("segment_start", None, target, f"preempts {interrupted.start}→{interrupted.end}"))
+        detail = f"preempts {interrupted.start}→{interrupted.end}"
+        events.append(Event("segment_start", None, target, detail, self.clock, found.via))
         return True
 
     def _plan_from_here(self, end: int) -> Segment | None:
@@ -207,11 +239,13 @@ class UR5Executor:
         point = self.scene.point(end).position
         speed = zone_speed(self.scene, (float(here[0]), float(here[1]), float(here[2])), point, self.limits)
         q = np.array(self.robot.getActualQ())
-        found = plan(self.scene, self.twin, q, here, end, self.library.configurations, speed, self.limits)
+        found = plan(
+            self.scene, self.twin, q, here, end, self.library.configurations, speed, self.limits, self.bound
+        )
         return None if isinstance(found, str) else Segment(None, end, speed, *found)
 
     def _control_period(self, events: list[Event]) -> None:
-        assert self.robot is not None
+        assert self.robot is not None and self.clock is not None
         self._try_preempt(events)
         self._start_if_idle(events)
         segment = self.segment
@@ -219,9 +253,10 @@ class UR5Executor:
             self.robot.servoJ(self.robot.getActualQ(), *SERVO)  # at rest
             return
         t = min(self.segment_t + PERIOD_S, segment.duration_s)
-        q = [float(np.interp(t, segment.t, segment.q[:, j])) for j in range(6)]
+        q = _sample(segment, t)
         if not self._stoppable_from(q):
             self.robot.stopJ(STOP_DECEL_RAD_S2)
+            self._track_path()
             self.segment, self.stopped = None, True
             events.append(
                 Event(
@@ -229,13 +264,15 @@ class UR5Executor:
                     segment.start,
                     segment.end,
                     f"within {self.min_clearance_m} m of the person",
+                    self.clock,
                 )
             )
             return
         self.robot.servoJ(q, *SERVO)
+        self._track_path()
         self.segment_t = t
         if t >= segment.duration_s:
-            events.append(Event("arrived", segment.start, segment.end))
+            events.append(Event("arrived", segment.start, segment.end, at=self.clock + PERIOD_S))
             self.at_point, self.segment = segment.end, None
 
     def _stoppable_from(self, q: list[float]) -> bool:
@@ -243,15 +280,13 @@ class UR5Executor:
         after: the pose itself and the pose a stop from there ends at (stopJ: v²/2a further along
         the motion) are checked on the twin. Holding this every period means a stop — protective
         or for a stale target — never brings the arm closer than the clearance."""
-        assert self.robot is not None and self.twin is not None
+        assert self.robot is not None and self.bound is not None
         velocity = (np.array(q) - np.array(self.robot.getActualQ())) / PERIOD_S
         fastest = float(np.abs(velocity).max())
         braking = velocity * (fastest / STOP_DECEL_RAD_S2) / 2  # every joint brakes in proportion
-        for pose in (np.array(q), np.array(q) + braking / 2, np.array(q) + braking):
-            self.twin.place(pose)
-            if self.twin.human_clearance_m() < self.min_clearance_m:
-                return False
-        return True
+        poses = np.array([q, np.array(q) + braking / 2, np.array(q) + braking])
+        values = self.bound.along(poses, self.min_clearance_m)  # in order, measured unless certified
+        return len(values) == len(poses) and not values[-1] < self.min_clearance_m
 
     def _halt(self) -> None:
         """Decelerate to rest where the robot is; a fresh target then moves it by a path planned
@@ -259,21 +294,62 @@ class UR5Executor:
         assert self.robot is not None
         if self.segment is not None:
             self.robot.stopJ(STOP_DECEL_RAD_S2)
+            self._track_path()
             self.segment = None
+
+    def _track_path(self) -> None:
+        """Add the prop's way since the last call to its path length: along the straight joint
+        line the arm took (a control period's, or a stop's several), split so each piece is at
+        most one period at full joint speed; forward kinematics, no pybullet."""
+        assert self.robot is not None and self._path_q is not None and self._path_p is not None
+        q = self.robot.getActualQ()
+        if q == self._path_q:
+            return
+        widest = max(abs(a - b) for a, b in zip(q, self._path_q, strict=True))
+        pieces = max(1, math.ceil(widest / (ur5.JOINT_SPEED_RAD_S * PERIOD_S) - 1e-9))
+        offset, previous = self.scene.prop_offset, self._path_p
+        for k in range(1, pieces + 1):
+            f = k / pieces
+            at = q if k == pieces else [a + (b - a) * f for a, b in zip(self._path_q, q, strict=True)]
+            here = ur5.point_position(at, offset)
+            self.prop_path_m += math.dist(previous, here)
+            previous = here
+        self._path_q, self._path_p = q, previous
 
     def _snapshot(self, events: list[Event]) -> RobotSnapshot:
         assert self.robot is not None
-        prop = self._here()
+        joints = tuple(self.robot.getActualQ())
+        if self._geometry is None or self._geometry[0] != joints:  # at rest nothing changes
+            here = self._here()
+            prop = (float(here[0]), float(here[1]), float(here[2]))
+            distance = float(math.dist(here, self.scene.human.centre) - self.scene.human.radius)
+            self._geometry = (joints, prop, tuple(self.robot.getActualTCPPose()), distance)
+        _, prop, tcp_pose, distance = self._geometry
         seg = self.segment
         return RobotSnapshot(
-            prop=(float(prop[0]), float(prop[1]), float(prop[2])),
-            joints=tuple(self.robot.getActualQ()),
+            prop=prop,
+            joints=joints,
             joint_velocities=tuple(self.robot.getActualQd()),
-            tcp_pose=tuple(self.robot.getActualTCPPose()),
+            tcp_pose=tcp_pose,
             moving=seg is not None and not self.stopped,
             segment_from=seg.start if seg else None,
             segment_to=seg.end if seg else None,
             target=self.latest,
-            human_distance_m=float(math.dist(prop, self.scene.human.centre) - self.scene.human.radius),
+            human_distance_m=distance,
             events=tuple(events),
+            prop_path_m=self.prop_path_m,
         )
+
+
+def _sample(segment: Segment, t: float) -> list[float]:
+    """The segment's joints at time ``t``, linear between its samples: ``np.interp`` of each
+    joint column, computed for all six at once by the same formula (the same values)."""
+    times = segment.t
+    j = int(np.searchsorted(times, t, side="right")) - 1  # times[j] <= t < times[j + 1]
+    if j < 0:
+        return [float(v) for v in segment.q[0]]
+    if j >= len(times) - 1 or times[j] == t:
+        return [float(v) for v in segment.q[min(j, len(times) - 1)]]
+    qa, qb = segment.q[j], segment.q[j + 1]
+    slope = (qb - qa) / (times[j + 1] - times[j])
+    return (slope * (t - times[j]) + qa).tolist()

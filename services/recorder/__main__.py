@@ -2,8 +2,16 @@
 
 Payloads are written exactly as received (one channel per key expression, the model's JSON
 Schema as channel schema) and the file is flushed every ``flush_s`` so a killed recorder leaves
-a readable file up to its last chunk. Each trial's end publishes a ``TrialSummary`` on
-``hri/<cell>/recorder/trial`` and prints one line.
+a readable file up to its last chunk. Each trial's end publishes a ``TrialSummary`` with the
+trial's metrics (``metrics.py``) on ``hri/<cell>/recorder/trial``, appends it to
+``<recording>.trials.jsonl`` beside the MCAP and prints one line; SIGINT/SIGTERM prints the mean
+metrics per strategy and executor mode over the trials seen.
+
+Latency hops, from the wall clocks every derived message carries (``time.time()`` of each
+process, so one clock on one machine): tracker→predictor = prediction received − frame published;
+predictor→selector = decision published − prediction published (includes the decision itself);
+selector→executor = decision's state received − decision published; end to end = robot state
+published − frame published.
 """
 
 from __future__ import annotations
@@ -18,7 +26,8 @@ from pydantic import Field
 
 from schemas import keys
 from schemas.codec import DecodeError
-from schemas.messages import Message, TrialInfo, TrialSummary
+from schemas.messages import Message, TrialInfo, TrialMetrics, TrialSummary
+from schemas.scene import DEFAULT_SCENE, load_scene
 from services.recorder.core import RecorderCore, TrialBook
 from services.runtime import Node, Received
 from services.runtime.recording import McapRecording
@@ -35,6 +44,41 @@ class RecorderSettings(ServiceSettings):
     out_file: Path | None = Field(default=None, description="Exact file to write (else a timestamped one).")
     flush_s: float = Field(default=1.0, gt=0, description="Close a chunk at least this often.")
     trial_grace_s: float = Field(default=2.0, gt=0, description="Wait this long for a trial's last answers.")
+    scene: Path = DEFAULT_SCENE
+
+
+def metrics_text(m: TrialMetrics) -> str:
+    def t(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f}"
+
+    e2e = m.latency.get("end_to_end")
+    latency = f", end to end {e2e.p50_ms:.1f}/{e2e.p99_ms:.1f} ms p50/p99" if e2e else ""
+    clearance = "-" if m.min_clearance_m is None else f"{m.min_clearance_m:.3f}"
+    return (
+        f"{m.strategy or '?'}/{m.executor_mode or '?'} → {m.final_point}: Td {t(m.Td)} Tr {t(m.Tr)} "
+        f"Dr {m.Dr:.2f} SPd {m.SPd} SPr {m.SPr} Dh {t(m.Dh)} min clearance {clearance} m, "
+        f"fallbacks {sum(m.fallbacks.values())}, deadline misses {m.deadline_misses}{latency}"
+    )
+
+
+def run_summary(metrics: list[TrialMetrics]) -> str:
+    """Mean metrics per strategy and executor mode (printed at shutdown)."""
+    groups: dict[tuple[str, str], list[TrialMetrics]] = {}
+    for m in metrics:
+        groups.setdefault((m.strategy or "?", m.executor_mode or "?"), []).append(m)
+    lines = [f"{len(metrics)} trials with metrics"]
+    for (strategy, mode), ms in sorted(groups.items()):
+
+        def mean(values: list[float | None]) -> str:
+            known = [v for v in values if v is not None]
+            return f"{sum(known) / len(known):.2f}" if known else "-"
+
+        lines.append(
+            f"  {strategy}/{mode}: {len(ms)} trials, Td {mean([m.Td for m in ms])} "
+            f"Tr {mean([m.Tr for m in ms])} Dr {mean([m.Dr for m in ms])} "
+            f"SPd {mean([m.SPd for m in ms])} SPr {mean([m.SPr for m in ms])} Dh {mean([m.Dh for m in ms])}"
+        )
+    return "\n".join(lines)
 
 
 def trial_line(summary: TrialSummary) -> str:
@@ -43,11 +87,12 @@ def trial_line(summary: TrialSummary) -> str:
     gaps = sum(v.seq_gaps for v in s.values())
     rejected = sum(summary.rejected.values())
     route = f"{summary.from_point}->{summary.to_point}" if summary.from_point is not None else "?"
-    return (
+    line = (
         f"[{summary.cell}] {summary.session} trial {summary.trial} {route}: {summary.frames}/"
         f"{summary.frames_announced} frames, {counts}, seq gaps {gaps}, rejected {rejected}, "
         f"{summary.duration_s:.1f} s"
     )
+    return line if summary.metrics is None else f"{line}\n    {metrics_text(summary.metrics)}"
 
 
 def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
@@ -58,6 +103,13 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     recording = McapRecording(path)
     node.log.info("recording to %s", path)
     core = RecorderCore()
+    scene = load_scene(settings.scene)
+    interaction = {p.id: p.position for p in scene.interaction}
+    safe_ids = frozenset(p.id for p in scene.safe)
+    trials_path = path.with_name(path.name + ".trials.jsonl")
+    trials_path.parent.mkdir(parents=True, exist_ok=True)
+    trials_file = open(trials_path, "a", encoding="utf-8")  # closed at shutdown
+    seen: list[TrialMetrics] = []
     summaries = CellPublishers(node, keys.RECORDER_TRIAL)
     last_flush = [time.monotonic()]
     node.status_extra = lambda: {"recording": str(path), "messages_written": recording.messages}
@@ -73,7 +125,7 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
         if isinstance(message, TrialInfo):
             core.on_trial(message, received.recv_wall)
         elif suffix != keys.RECORDER_TRIAL.suffix:
-            core.on_message(message.cell, suffix, message.seq, message.frame_seq)
+            core.on_message(message.cell, suffix, message.seq, message.frame_seq, message)
 
     def on_reject(key: str, err: DecodeError) -> None:
         core.on_rejected(keys.parse_key(key).cell, err.reason)
@@ -88,10 +140,20 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
             stamp=book.end.stamp,
             frame_seq=book.end.frame_seq,
             recording=str(path),
+            metrics=book.metrics(interaction, safe_ids),
             **fields,
         )
         summaries[cell].put(summary)
+        trials_file.write(summary.model_dump_json() + "\n")
+        trials_file.flush()
+        if summary.metrics is not None:
+            seen.append(summary.metrics)
         print(trial_line(summary), flush=True)
+
+    def close() -> None:
+        trials_file.close()
+        if seen:
+            print(run_summary(seen), flush=True)
 
     def on_idle() -> None:
         now = time.time()
@@ -105,6 +167,7 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     node.on_reject = on_reject
     node.subscribe_all(keys.all_streams(), on_message)
     node.at_close(recording.close)
+    node.at_close(close)
     return on_idle
 
 

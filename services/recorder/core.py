@@ -1,9 +1,10 @@
 """Recorder core: per cell, what arrived during each trial (counts, seq gaps, rejections).
 
-Plain values in (cell, stream suffix, seq, frame_seq), a summary out when a trial ends.
-Messages are attributed to the trial whose frames they descend from (by ``frame_seq``). A
-closed trial is summarised once every per-frame stream has answered its last frame (or after a
-grace period, so a dead stage cannot hold summaries back).
+Plain values in (cell, stream suffix, seq, frame_seq and the decoded message), a summary and
+the trial's metrics (``metrics.py``) out when a trial ends. Messages are attributed to the trial
+whose frames they descend from (by ``frame_seq``). A closed trial is summarised once every
+per-frame stream has answered its last frame (or after a grace period, so a dead stage cannot
+hold summaries back).
 """
 
 from __future__ import annotations
@@ -12,7 +13,19 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-from schemas.messages import StreamStats, TrialInfo
+from schemas.messages import (
+    ExecutorEvent,
+    Message,
+    RobotState,
+    StreamStats,
+    TargetDecision,
+    TrackerFrame,
+    TrialInfo,
+    TrialMetrics,
+    Vec3,
+)
+from services.recorder.latency import HopClock
+from services.recorder.metrics import DecisionRecord, EventRecord, StateRecord, TrialTrace, trial_metrics
 
 
 @dataclass
@@ -44,6 +57,58 @@ class TrialBook:
     rejected: Counter[str] = field(default_factory=Counter)
     end: TrialInfo | None = None
     end_wall: float | None = None
+    trace: TrialTrace | None = None
+    hops: HopClock = field(default_factory=HopClock)  # matched by frame_seq at the summary
+
+    def __post_init__(self) -> None:
+        self.trace = TrialTrace(self.start.stamp, self.start.to_point)
+
+    def add(self, message: Message) -> None:
+        """Feed the trial's trace with what the metrics need of ``message``."""
+        trace = self.trace
+        assert trace is not None
+        self.hops.add(message)
+        if isinstance(message, TrackerFrame):
+            trace.last_hand = message.hand
+        elif isinstance(message, TargetDecision):
+            trace.decisions.append(
+                DecisionRecord(
+                    message.stamp,
+                    message.point,
+                    message.kind,
+                    message.rule,
+                    message.fallback_reason if message.fallback else None,
+                    message.strategy,
+                )
+            )
+        elif isinstance(message, RobotState):
+            trace.states.append(
+                StateRecord(
+                    message.stamp,
+                    message.prop_position,
+                    message.human_distance_m,
+                    message.prop_path_m,
+                    message.mode,
+                )
+            )
+        elif isinstance(message, ExecutorEvent):
+            trace.events.append(
+                EventRecord(
+                    message.at_stamp if message.at_stamp is not None else message.stamp,
+                    message.event,
+                    message.point_from,
+                    message.point_to,
+                    message.via,
+                )
+            )
+
+    def metrics(self, interaction: dict[int, Vec3], safe_ids: frozenset[int]) -> TrialMetrics | None:
+        trace = self.trace
+        assert trace is not None
+        if not trace.decisions:
+            return None
+        trace.latency_s = self.hops.samples()
+        return trial_metrics(trace, interaction, safe_ids)
 
     def covers(self, frame_seq: int) -> bool:
         return frame_seq >= self.start.frame_seq and (self.end is None or frame_seq <= self.end.frame_seq)
@@ -67,12 +132,16 @@ class RecorderCore:
         book.end, book.end_wall = info, wall
         self.closing.setdefault(info.cell, []).append(book)
 
-    def on_message(self, cell: str, suffix: str, seq: int, frame_seq: int) -> None:
+    def on_message(
+        self, cell: str, suffix: str, seq: int, frame_seq: int, message: Message | None = None
+    ) -> None:
         seen = self.answered.setdefault(cell, {})
         seen[suffix] = max(frame_seq, seen.get(suffix, frame_seq))
         for book in [self.open.get(cell), *self.closing.get(cell, [])]:
             if book is not None and book.covers(frame_seq):
                 book.streams.setdefault(suffix, _StreamBook()).add(seq)
+                if message is not None:
+                    book.add(message)
                 return
 
     def on_rejected(self, cell: str, reason: str) -> None:
@@ -90,7 +159,10 @@ class RecorderCore:
             last = book.end.frame_seq
             answered = all(seen.get(s, -1) >= last for s in per_frame)
             (ready if answered or now_wall - book.end_wall > grace_s else waiting).append(book)
-        self.closing[cell] = waiting
+        if waiting:
+            self.closing[cell] = waiting
+        else:
+            self.closing.pop(cell, None)  # nothing left to wait for in this cell
         return ready
 
     @staticmethod

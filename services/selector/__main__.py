@@ -14,17 +14,18 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from schemas import keys
 from schemas.messages import HandPrediction, TrackerFrame
-from schemas.scene import DEFAULT_SCENE, load_scene
+from schemas.scene import DEFAULT_SCENE, Scene, load_scene
 from services.runtime import Node, Received
+from services.runtime.cells import for_cell
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
-from services.selector.core import NEEDS_PREDICTION, Inputs, Params, get_strategy
+from services.selector.core import NEEDS_PREDICTION, STRATEGIES, Inputs, Params, decide_frame
 from services.selector.pairing import Pairing, Ready
 
 
@@ -44,60 +45,90 @@ class SelectorSettings(ServiceSettings):
     deadline_ms: float = Field(
         default=20.0, ge=0, description="Wait for a frame's prediction at most this long (0: no limit)."
     )
+    cell_strategies: dict[str, str] = Field(
+        default_factory=dict,
+        description="Per-cell strategy: cell-name pattern (fnmatch) → strategy (first match; else strategy).",
+    )
+
+    @field_validator("cell_strategies")
+    @classmethod
+    def _known_strategies(cls, value: dict[str, str]) -> dict[str, str]:
+        bad = {p: s for p, s in value.items() if s not in STRATEGIES}
+        if bad:
+            raise ValueError(f"unknown strategies {bad}; known: {sorted(STRATEGIES)}")
+        return value
+
+    def params(self) -> Params:
+        return Params(self.r, self.alpha, self.gaze_lambda_max, self.sure_z, self.commit_r)
+
+    def strategy_of(self, cell: str) -> str:
+        return for_cell(cell, self.cell_strategies, self.strategy)
 
 
 Frame = tuple[TrackerFrame, Received]
 
 
+def decision_fields(
+    strategy: str,
+    frame: TrackerFrame,
+    prediction: HandPrediction | None,
+    missing: str | None,
+    scene: Scene,
+    params: Params,
+) -> dict[str, Any]:
+    """The ``TargetDecision`` for ``frame`` and its prediction (None: missing, for ``missing``),
+    as fields (the evaluation's in-process chain records the same)."""
+    usable = prediction is not None and prediction.valid and strategy in NEEDS_PREDICTION
+    inputs = Inputs(
+        hand=frame.hand,
+        predicted=prediction.mean if usable and prediction is not None else None,
+        predicted_variance=prediction.variance if usable and prediction is not None else None,
+        gaze_origin=frame.head_position,
+        gaze_direction=frame.gaze_direction,
+    )
+    decision, reasons = decide_frame(strategy, inputs, missing, scene, params)
+    return {
+        "strategy": strategy,
+        "point": decision.point,
+        "kind": decision.kind,
+        "rule": decision.rule,
+        "hand_used": decision.hand_used,
+        "fallback": bool(reasons),
+        "fallback_reason": "; ".join(reasons) or None,
+    }
+
+
 def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
     scene = load_scene(settings.scene)
-    params = Params(settings.r, settings.alpha, settings.gaze_lambda_max, settings.sure_z, settings.commit_r)
-    decide = get_strategy(settings.strategy)
-    uses_prediction = settings.strategy in NEEDS_PREDICTION
+    params = settings.params()
+    strategies: dict[str, str] = {}  # cell → its strategy
+
+    def strategy(cell: str) -> str:
+        name = strategies.get(cell)
+        if name is None:
+            name = strategies[cell] = settings.strategy_of(cell)
+        return name
+
     out = CellPublishers(node, keys.SELECTOR_TARGET)
     pairing: Pairing[Frame, HandPrediction] = Pairing(settings.deadline_ms / 1e3 or None)
     alive_tokens: set[str] = set()
 
     def publish(ready: Ready[Frame, HandPrediction]) -> None:
         frame, received = ready.frame
-        p = ready.prediction
-        usable = p is not None and p.valid
-        inputs = Inputs(
-            hand=frame.hand,
-            predicted=p.mean if usable and p is not None else None,
-            predicted_variance=p.variance if usable and p is not None else None,
-            gaze_origin=frame.head_position,
-            gaze_direction=frame.gaze_direction,
-        )
-        decision = decide(inputs, scene, params)
-        reasons: list[str] = []
-        if uses_prediction and not usable:
-            reasons.append(ready.missing or "prediction_not_valid")
-            node.deadline_misses += ready.missing == "deadline"
-        if decision.note is not None:
-            reasons.append(decision.note)
-        node.fallbacks += bool(reasons)
-        out.answer(
-            frame,
-            received,
-            strategy=settings.strategy,
-            point=decision.point,
-            kind=decision.kind,
-            rule=decision.rule,
-            hand_used=decision.hand_used,
-            fallback=bool(reasons),
-            fallback_reason="; ".join(reasons) or None,
-        )
+        fields = decision_fields(strategy(frame.cell), frame, ready.prediction, ready.missing, scene, params)
+        node.deadline_misses += "deadline" in (fields["fallback_reason"] or "").split("; ")
+        node.fallbacks += fields["fallback"]
+        out.answer(frame, received, **fields)
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
-        if not uses_prediction:
+        if strategy(frame.cell) not in NEEDS_PREDICTION:
             publish(Ready(frame.cell, frame.frame_seq, (frame, received), None))
             return
         for ready in pairing.frame(frame.cell, frame.frame_seq, (frame, received), time.monotonic()):
             publish(ready)
 
     def on_prediction(prediction: HandPrediction, _received: Received) -> None:
-        if not uses_prediction:  # consumed anyway, so bad predictions are counted here too
+        if strategy(prediction.cell) not in NEEDS_PREDICTION:  # consumed anyway: bad ones are counted
             return
         for ready in pairing.prediction(prediction.cell, prediction.frame_seq, prediction, time.monotonic()):
             publish(ready)
@@ -117,7 +148,7 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
             publish(ready)
 
     node.status_extra = lambda: {
-        "strategy": settings.strategy,
+        "strategy": settings.strategy if not settings.cell_strategies else "per cell",
         "predictors_alive": len(alive_tokens),
         "waiting_frames": pairing.waiting(),
         "late_predictions": pairing.late_predictions,

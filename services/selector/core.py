@@ -223,3 +223,20 @@ def get_strategy(name: str) -> Strategy:
         return STRATEGIES[name]
     except KeyError:
         raise ValueError(f"unknown strategy {name!r}; known: {sorted(STRATEGIES)}") from None
+
+
+def decide_frame(
+    strategy: str, inputs: Inputs, missing: str | None, scene: Scene, params: Params
+) -> tuple[Decision, tuple[str, ...]]:
+    """One frame's decision and why it is a fallback (empty: the strategy had its full input).
+
+    ``inputs.predicted`` is None when the frame's prediction is missing or not valid; ``missing``
+    says why it is missing ("deadline", "no_predictor"; None: it came but was not valid).
+    """
+    decision = get_strategy(strategy)(inputs, scene, params)
+    reasons: list[str] = []
+    if strategy in NEEDS_PREDICTION and inputs.predicted is None:
+        reasons.append(missing or "prediction_not_valid")
+    if decision.note is not None:
+        reasons.append(decision.note)
+    return decision, tuple(reasons)

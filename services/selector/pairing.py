@@ -71,6 +71,11 @@ class Pairing(Generic[F, P]):
 
     def tick(self, now: float) -> list[Ready[F, P]]:
         """Frames whose deadline has passed (call often: at least once per frame period)."""
+        if self.deadline_s is None:  # nothing expires: frames wait for predictions or liveliness
+            return []
+        return self._release_all(now)
+
+    def _release_all(self, now: float) -> list[Ready[F, P]]:
         out: list[Ready[F, P]] = []
         for cell in list(self._waiting):
             out += self._release(cell, now)
@@ -80,7 +85,7 @@ class Pairing(Generic[F, P]):
         """The cells live predictors serve changed ("*": every cell); a cell none serves does not
         wait any more."""
         self.predicted_cells = cells
-        return self.tick(now)
+        return self._release_all(now)
 
     def set_predictor_alive(self, alive: bool, now: float) -> list[Ready[F, P]]:
         """One predictor for every cell appeared or went away."""
@@ -110,6 +115,8 @@ class Pairing(Generic[F, P]):
             queue.popleft()
             self._decided_up_to[cell] = head.frame_seq
             out.append(ready)
+        if queue is not None and not queue:
+            del self._waiting[cell]  # an idle cell costs the deadline tick nothing
         for seq in [s for s in early if s <= self._decided_up_to.get(cell, -1)]:
             del early[seq]  # their frames were decided without them
             self.late_predictions += 1

@@ -1,7 +1,9 @@
 """Tracker bridge service: the pipeline's clock (``hapticflow serve tracker_bridge``).
 
 Replays recorded sessions at real time, at N× speed, or as fast as the executor acknowledges
-(``acked``: frame k+1 leaves once the robot state for frame k is back), once or in a loop.
+(``acked``: frame k+1 leaves once the robot state for frame k is back), once or in a loop. With
+``plan`` (a JSON ``ReplayPlan``, what ``hapticflow eval`` writes) it replays many trials side by
+side instead, each into a cell of its own, acknowledged per cell; serve it with ``--cell '*'``.
 """
 
 from __future__ import annotations
@@ -18,10 +20,11 @@ from schemas import keys
 from schemas.codec import REASONS, DecodeError
 from schemas.messages import RobotState, TrackerFrame
 from services.runtime import Node, Received
-from services.runtime.service import serve
+from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
-from services.tracker_bridge.core import LiveSource, Pacer, Replay, frame_from_sample
+from services.tracker_bridge.core import LiveSource, Outgoing, Pacer, Replay, frame_from_sample
 from services.tracker_bridge.live import UdpJsonSource
+from services.tracker_bridge.plan import ReplayPlan, interleave
 from services.tracker_bridge.sessions import FRAME_PERIOD_S, bundled_sessions, load_session
 
 DOWNSTREAM = ("predictor", "selector", "executor", "recorder")
@@ -46,6 +49,7 @@ class BridgeSettings(ServiceSettings):
     )
     udp_listen: str = Field(default="127.0.0.1:7460", description="host:port of the live UDP JSON source.")
     live_session: str = Field(default="live", description="Session id of live frames.")
+    plan: Path | None = Field(default=None, description="A replay plan (JSON): trials side by side.")
 
 
 class Bridge:
@@ -54,7 +58,11 @@ class Bridge:
         paths = settings.sessions or bundled_sessions()
         if not paths and settings.source == "sessions":
             raise FileNotFoundError("no sessions given and none bundled under sessions/")
+        self.plan = ReplayPlan.model_validate_json(settings.plan.read_text()) if settings.plan else None
+        if self.plan is not None:
+            paths = sorted({r.session for r in self.plan.runs})
         self.sessions = [load_session(p) for p in paths] if settings.source == "sessions" else []
+        self.acked_by_cell: dict[str, int] = {}
         self.replay = Replay(node.cell)
         self.frames = node.publisher(keys.TRACKER_FRAME)
         self.trials = node.publisher(keys.TRACKER_TRIAL)
@@ -83,6 +91,8 @@ class Bridge:
 
     def _on_state(self, state: RobotState, _received: Received) -> None:
         self.acked = max(self.acked, state.frame_seq)
+        if self.plan is not None:
+            self.acked_by_cell[state.cell] = max(self.acked_by_cell.get(state.cell, -1), state.frame_seq)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         service = key.rsplit("/", 1)[-1]
@@ -152,6 +162,66 @@ class Bridge:
             self.ack_timeouts,
         )
 
+    def run_plan(self, plan: ReplayPlan) -> None:
+        """The plan's runs side by side, a round (one message of every active run) at a time: the
+        round leaves in one burst once each of its cells has the robot state of its frame
+        ``inflight`` back (``pacing`` is ignored: a plan always goes acked). Bursts let every
+        stage take many cells' frames per wake-up and the predictor fit them as one batch."""
+        s, log = self.settings, self.node.log
+        frames = CellPublishers(self.node, keys.TRACKER_FRAME)
+        trials = CellPublishers(self.node, keys.TRACKER_TRIAL)
+        last_frame: dict[str, int] = {}
+        by_path = {session.path: session for session in self.sessions}
+        self.wait_for_pipeline()
+        self.started_wall = time.time()
+        round_: list[tuple[str, Outgoing]] = []
+
+        def send_round() -> None:
+            for cell, out in round_:
+                if isinstance(out.message, TrackerFrame):
+                    self._await_cell_ack(cell, out.message.seq - s.inflight)
+            for cell, out in round_:
+                if isinstance(out.message, TrackerFrame):
+                    publisher = frames[cell]
+                    publisher.put_raw(out.payload) if out.payload is not None else publisher.put(out.message)
+                    last_frame[cell] = out.message.seq
+                    self.published += 1
+                else:
+                    trials[cell].put(out.message)
+            round_.clear()
+            self.node.poll(0)
+
+        in_round: set[str] = set()
+        for cell, out in interleave(plan, by_path):
+            if self.node.stop_event.is_set():
+                return
+            if cell in in_round:
+                send_round()
+                in_round.clear()
+            round_.append((cell, out))
+            in_round.add(cell)
+        send_round()
+        for cell, seq in last_frame.items():
+            self._await_cell_ack(cell, seq)
+        elapsed = time.time() - self.started_wall
+        log.info(
+            "done: %d frames in %.2f s (%.0f frames/s), %d runs, %d ack timeouts",
+            self.published,
+            elapsed,
+            self.published / elapsed if elapsed else 0.0,
+            len(plan.runs),
+            self.ack_timeouts,
+        )
+
+    def _await_cell_ack(self, cell: str, frame_seq: int) -> None:
+        if frame_seq < 0:
+            return
+        if not self._wait(lambda: self.acked_by_cell.get(cell, -1) >= frame_seq, self.settings.ack_timeout_s):
+            self.ack_timeouts += 1
+            self.node.log.warning(
+                "no robot state for frame %d of %s in %.1f s", frame_seq, cell, self.settings.ack_timeout_s
+            )
+
     def run_live(self, source: LiveSource) -> None:
         """Publish each live sample as a frame the moment it arrives (one trial, index 0)."""
         self.started_wall = time.time()
@@ -196,6 +266,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         node.announce()
         if settings.source == "udp":
             bridge.run_live(UdpJsonSource(settings.udp_listen, settings.live_session))
+        elif bridge.plan is not None:
+            bridge.run_plan(bridge.plan)
         else:
             bridge.run()
         if settings.exit_when_done:

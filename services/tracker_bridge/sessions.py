@@ -126,3 +126,48 @@ def load_session(path: Path | str) -> SessionFile:
 
 def bundled_sessions(pattern: str = "**/*.mcap") -> list[Path]:
     return sorted(SESSIONS_DIR.glob(pattern))
+
+
+def trial_events(session: SessionFile, trial: int, settle_s: float = 0.0) -> list[SessionEvent]:
+    """One trial's start, frames and end; its last frame is then held for ``settle_s`` more (the
+    hand stays where the reach ended, at 34 Hz), so a robot still on its way can arrive within
+    the trial."""
+    start = end = None
+    frames: list[TrackerFrame] = []
+    for e in session.events:
+        m = e.message
+        if isinstance(m, TrialInfo) and m.trial == trial:
+            start, end = (m, end) if m.phase == "start" else (start, m)
+        elif isinstance(m, TrackerFrame) and m.trial == trial:
+            frames.append(m)
+    if start is None or end is None or not frames:
+        known = sorted({t.trial for t in session.trials})
+        raise ValueError(f"{session.path} has no complete trial {trial} (trials {known})")
+    last = frames[-1]
+    zero = (0.0, 0.0, 0.0) if last.hand_velocity is not None else None
+    held = [
+        last.model_copy(update={"stamp": last.stamp + k * FRAME_PERIOD_S, "hand_velocity": zero})
+        for k in range(1, round(settle_s / FRAME_PERIOD_S) + 1)
+    ]
+    kept = [e for e in session.events if isinstance(e.message, TrackerFrame) and e.message.trial == trial]
+    return [
+        SessionEvent(start, encode(start)),
+        *kept,
+        *(SessionEvent(f, encode(f)) for f in held),
+        SessionEvent(end, encode(end)),
+    ]
+
+
+def load_any_session(path: Path | str, cache_dir: Path) -> SessionFile:
+    """A session from an MCAP file, or from a tracker CSV (``sessions import``'s format), which is
+    converted once into ``cache_dir``."""
+    path = Path(path)
+    if path.suffix.lower() != ".csv":
+        return load_session(path)
+    from services.tracker_bridge.importer import read_tracker_csv
+
+    out = cache_dir / f"{path.stem}.mcap"
+    if not out.exists() or out.stat().st_mtime < path.stat().st_mtime:
+        trials, _report = read_tracker_csv(path)
+        write_session(out, path.stem, trials)
+    return load_session(out)

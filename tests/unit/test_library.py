@@ -19,11 +19,6 @@ SCENE = load_scene()
 CACHE = REPO / "run" / "cache"  # shared with the executor: built once per clone (~1.5 min)
 
 
-@pytest.fixture(scope="module")
-def library() -> Library:
-    return load_or_build(SCENE, CACHE)
-
-
 def test_every_ordered_pair_has_a_trajectory_or_is_named_unsafe(library: Library) -> None:
     ids = [p.id for p in SCENE.points]
     pairs = {(a, b) for a in ids for b in ids if a != b}
@@ -79,3 +74,68 @@ def test_the_cache_is_reused_and_keyed_by_scene(library: Library, tmp_path: Path
 
     moved = SCENE.model_copy(update={"prop_tilt_deg": 55.0})
     assert cache_key(moved, Limits()) != cache_key(SCENE, Limits())
+
+
+def test_a_route_by_way_of_a_safe_point_is_recorded_and_kept_in_the_cache(
+    library: Library, tmp_path: Path
+) -> None:
+    from services.executor.library import _load, _save, tcp_positions
+
+    routed = {pair: seg.via for pair, seg in library.segments.items() if seg.via}
+    assert routed, "no segment goes by way of a safe point"
+    assert routed[(1, 14)] == (20,)  # 1 → 14: the straight prop line and joint path fail
+    safe = {p.id for p in SCENE.safe}
+    for (a, b), via in routed.items():
+        assert len(via) == 1 and via[0] in safe and via[0] not in (a, b)
+        tcp = tcp_positions(SCENE, library.segments[(a, b)].q)  # the prop passes the safe point
+        assert np.linalg.norm(tcp - np.array(SCENE.point(via[0]).position), axis=1).min() < 0.01
+    _save(library, tmp_path / "library.npz")
+    again = _load(tmp_path / "library.npz")
+    assert {pair: seg.via for pair, seg in again.segments.items()} == {
+        pair: seg.via for pair, seg in library.segments.items()
+    }
+
+
+def _peak_reference(t: np.ndarray, q: np.ndarray, rate_hz: float = 1000.0) -> float:
+    """``peak_tcp_speed`` as it was: every 1 kHz step through ``tcp_positions``."""
+    from services.executor.library import tcp_positions
+
+    fine = np.arange(0.0, t[-1], 1.0 / rate_hz)
+    joints = np.column_stack([np.interp(fine, t, q[:, j]) for j in range(6)])
+    tcp = tcp_positions(SCENE, joints)
+    return float((np.linalg.norm(np.diff(tcp, axis=0), axis=1) * rate_hz).max()) if len(fine) > 1 else 0.0
+
+
+def test_the_peak_tcp_speed_is_exactly_the_step_by_step_one(library: Library) -> None:
+    rng = np.random.default_rng(4)
+    cases = [(seg.t, seg.q) for seg in list(library.segments.values())[::5]]
+    for _ in range(100):
+        n = int(rng.integers(2, 300))
+        t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.001, 0.02, n - 1))])
+        cases.append((t, np.cumsum(rng.normal(0.0, 0.02, (n, 6)), axis=0)))
+    for t, q in cases:
+        assert peak_tcp_speed(SCENE, t, q) == _peak_reference(t, q)  # bit for bit
+
+
+def test_the_certified_path_check_decides_as_the_full_one(library: Library) -> None:
+    from services.executor.library import _path_check
+    from services.executor.robot import ClearanceBound
+
+    sim = SimUR5(SCENE)
+    try:
+        refused = 0
+        for pair in [(2, 12), (12, 2), (2, 24), (24, 11), (1, 14), (5, 20)]:
+            waypoints = library.segments[pair].q
+            for minimum in (0.05, 0.11, 0.2):
+                limits = Limits(min_clearance_m=minimum)
+                full = _path_check(sim, SCENE, waypoints, limits)
+                fast = _path_check(sim, SCENE, waypoints, limits, ClearanceBound(sim), reasons_in_order=False)
+                ordered = _path_check(sim, SCENE, waypoints, limits, ClearanceBound(sim))
+                assert (full[0] < minimum) == (fast[0] < minimum) == (ordered[0] < minimum), (pair, minimum)
+                assert ordered[1] == full[1]
+                if full[0] >= minimum:  # accepted: a lower bound of the smallest clearance
+                    assert ordered[0] <= full[0] + 1e-12 and fast[0] <= full[0] + 1e-12
+                refused += full[0] < minimum
+        assert refused > 3
+    finally:
+        sim.close()

@@ -114,3 +114,137 @@ def test_snapshot_renders_the_scene_headless(tmp_path: Path) -> None:
     red = (pixels[:, :, 0] > 150) & (pixels[:, :, 1] < 140)
     green = (pixels[:, :, 1] > 150) & (pixels[:, :, 0] < 120)
     assert red.sum() > 50 and green.sum() > 3  # the human sphere and the interaction points show
+
+
+def _rotation(axis: list[float], angle: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    a = np.array(axis)
+    return Rotation.from_rotvec(a / np.linalg.norm(a) * angle).as_matrix()
+
+
+_axes = st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda a: np.linalg.norm(a) > 1e-3)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    axis=_axes,
+    angle=st.one_of(
+        st.floats(0.0, math.pi),
+        st.floats(0.0, 1e-6),  # near the identity
+        st.floats(math.pi - 1e-6, math.pi),  # near a half turn
+        st.sampled_from([0.0, math.pi / 2, math.pi]),
+    ),
+)
+def test_rotation_vector_is_scipys(axis: list[float], angle: float) -> None:
+    from scipy.spatial.transform import Rotation
+
+    from services.executor.robot import axis_angle
+
+    matrix = _rotation(axis, angle)
+    mine = np.array(axis_angle(matrix))
+    assert np.linalg.norm(mine) <= math.pi + 1e-12
+    assert np.allclose(Rotation.from_rotvec(mine).as_matrix(), matrix, atol=1e-9)  # the same rotation
+    theirs = Rotation.from_matrix(matrix).as_rotvec()
+    if np.linalg.norm(theirs) < math.pi - 1e-6:  # (at a half turn r and −r are the same rotation)
+        assert np.allclose(mine, theirs, atol=1e-9)
+    else:
+        assert np.allclose(mine, theirs, atol=1e-6) or np.allclose(mine, -theirs, atol=1e-6)
+
+
+def test_rotation_vector_of_random_rotations_is_scipys() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from services.executor.robot import axis_angle
+
+    for rotation in Rotation.random(2000, random_state=5):
+        theirs = rotation.as_rotvec()
+        assert np.allclose(axis_angle(rotation.as_matrix()), theirs, atol=1e-9)
+
+
+def test_the_pairwise_self_collision_check_is_the_whole_body_query(sim: SimUR5) -> None:
+    """``self_collision`` asks pair by pair; one query of the body, filtered, finds the same."""
+    pb = sim.pb
+    found = 0
+    for q in np.random.default_rng(11).uniform(-math.pi, math.pi, (600, 6)):
+        sim.place(q)
+        contacts = pb.getClosestPoints(sim.body, sim.body, 0.0, physicsClientId=sim.client)
+        whole = any(abs(sim._segment[c[3]] - sim._segment[c[4]]) > 1 for c in contacts)
+        assert sim.self_collision() == whole
+        found += whole
+    assert 50 < found < 550  # both kinds were tried
+
+
+def test_position_only_forward_kinematics_is_the_dh_chain() -> None:
+    q = RNG.uniform(-2 * math.pi, 2 * math.pi, (400, 6))
+    for point in (tuple(SCENE.prop_offset), (0.03, -0.02, 0.1)):
+        expected = (ur5.forward_many(q) @ np.array([*point, 1.0]))[:, :3]
+        assert np.allclose(ur5.point_positions(q, point), expected, atol=1e-12)
+        assert np.allclose([ur5.point_position(row, point) for row in q[:50]], expected[:50], atol=1e-12)
+
+
+def test_no_point_of_the_arm_moves_more_than_the_reach_bound(sim: SimUR5) -> None:
+    """Clearance to the human sphere changes by at most Σ r_k·|Δq_k| (``ur5.reach_bounds``), for
+    small and large joint moves: the bound the clearance certifier relies on."""
+    reach = ur5.reach_bounds(SCENE.prop_offset)
+    assert reach[0] == pytest.approx(1.4618, abs=1e-3) and np.all(np.diff(reach) < 0)
+    rng = np.random.default_rng(12)
+    tightest = np.inf
+    for _ in range(400):
+        q = rng.uniform(-math.pi, math.pi, 6)
+        dq = rng.normal(0.0, rng.choice([0.01, 0.1, 1.0]), 6)
+        sim.place(q)
+        a = sim.human_clearance_m()
+        sim.place(q + dq)
+        b = sim.human_clearance_m()
+        allowed = float(np.abs(dq) @ reach)
+        assert abs(a - b) <= allowed
+        tightest = min(tightest, allowed - abs(a - b))
+    # each link's farthest point from each joint axis it turns, from pybullet's link frames
+    for q in rng.uniform(-math.pi, math.pi, (100, 6)):
+        sim.place(q)
+        frames = [sim.link_pose(f"link{k + 1}") for k in range(6)]
+        prop_position, prop_rotation = sim.link_pose("prop")
+        corners = [
+            prop_position + prop_rotation @ (np.array(SCENE.prop_offset) + np.array(c) * ur5.PROP_SIZE_M / 2)
+            for c in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)
+        ]
+        for k, (origin, rotation) in enumerate(frames):
+            axis = rotation[:, 2]  # joint k+1 turns link k+1 about its frame's z
+            for point in corners:
+                offset = point - origin
+                assert np.linalg.norm(offset - (offset @ axis) * axis) <= reach[k]
+
+
+def test_clearance_certifier_decides_as_the_real_checks(sim: SimUR5) -> None:
+    from services.executor.robot import ClearanceBound
+
+    rng = np.random.default_rng(13)
+    refused = certified = 0
+    for _ in range(40):
+        start = rng.uniform(-math.pi, math.pi, 6)
+        poses = start + np.cumsum(rng.normal(0.0, 0.01, (200, 6)), axis=0)
+        real = []
+        for q in poses:
+            sim.place(q)
+            real.append(sim.human_clearance_m())
+        threshold = float(np.quantile(real, rng.uniform(0.0, 0.3))) - rng.choice([0.0, 0.05, 0.2])
+        certifier = ClearanceBound(sim)
+        values = certifier.along(poses, threshold)
+        failing = [k for k, c in enumerate(real) if c < threshold]
+        assert len(values) == (failing[0] + 1 if failing else len(poses))
+        assert np.all(values <= np.array(real[: len(values)]) + 1e-12)  # measured or a lower bound
+        assert (values < threshold).tolist() == [c < threshold for c in real[: len(values)]]
+        refused += bool(failing)
+        certified += certifier.certified
+    assert refused > 5 and certified > 1000
+
+
+def test_the_driven_arm_needs_no_pybullet_until_asked(sim: SimUR5) -> None:
+    driven = SimUR5(SCENE, HOME_Q)
+    target = HOME_Q + 0.004
+    driven.servoJ(list(target), time=0.008)
+    assert driven._client is None  # no world yet: nothing asked for geometry
+    position, _ = driven.link_pose("flange")  # the world follows the arm when asked
+    assert np.allclose(position, ur5.forward(driven.q)[:3, 3], atol=1e-6)
+    driven.close()

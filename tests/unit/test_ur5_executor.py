@@ -3,22 +3,19 @@ protective stop."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from schemas.scene import load_scene
-from services.executor.library import Library, Limits, load_or_build
+from services.executor.core import Event
+from services.executor.library import Library, Limits
 from services.executor.ur5_core import PERIOD_S, UR5Executor
-from services.stack import REPO
 
 pytestmark = pytest.mark.unit
 SCENE = load_scene()
 FRAME_S = 1.0 / 34.0
-
-
-@pytest.fixture(scope="module")
-def library() -> Library:
-    return load_or_build(SCENE, REPO / "run" / "cache")
 
 
 def play(
@@ -170,3 +167,142 @@ def test_the_wall_clock_loop_moves_the_arm_as_the_frames_do_and_takes_late_targe
         by_wall.step(30 * FRAME_S, 11)
     by_frames.close()
     by_wall.close()
+
+
+def _own_path_m(segment: object) -> float:
+    from services.executor.library import tcp_positions
+
+    tcp = tcp_positions(SCENE, segment.q)  # type: ignore[attr-defined]
+    return float(np.linalg.norm(np.diff(tcp, axis=0), axis=1).sum())
+
+
+def test_events_carry_their_control_period_and_the_prop_path_is_summed(library: Library) -> None:
+    executor = UR5Executor(SCENE, library)
+    snaps, stamps = [], []
+    for k in range(0, int(9.0 / FRAME_S)):
+        stamps.append(k * FRAME_S)
+        snaps.append(executor.step(k * FRAME_S, 2 if k * FRAME_S < 0.5 else 12))
+    executor.close()
+    events = [(stamp, e) for stamp, s in zip(stamps, snaps, strict=True) for e in s.events]
+    start = next((stamp, e) for stamp, e in events if e.kind == "segment_start")
+    arrived = next((stamp, e) for stamp, e in events if e.kind == "arrived")
+    segment = library.segment(2, 12)
+    # an event happens in a control period no later than the frame that reports it, in order
+    assert all(event.at is not None for _, event in events)
+    ats = [float(event.at or 0.0) for _, event in events]
+    assert all(at <= stamp + 1e-9 for (stamp, _), at in zip(events, ats, strict=True))
+    assert ats == sorted(ats)
+    started_at, arrived_at = float(start[1].at or 0.0), float(arrived[1].at or 0.0)
+    assert started_at == pytest.approx(start[0], abs=PERIOD_S) and start[1].via == segment.via == ()
+    assert arrived_at == pytest.approx(started_at + segment.duration_s, abs=PERIOD_S + 1e-9)
+    assert arrived[0] - FRAME_S < arrived_at <= arrived[0] + 1e-9
+    # the prop's path: nothing at rest, then the segment's own length (≥ the straight line)
+    assert all(s.prop_path_m is not None for s in snaps)
+    paths = [float(s.prop_path_m or 0.0) for s in snaps]
+    assert paths[0] == 0.0 and all(b >= a for a, b in itertools.pairwise(paths))
+    done = paths[-1]
+    straight = float(np.linalg.norm(np.subtract(SCENE.point(12).position, SCENE.point(2).position)))
+    assert done >= straight - 1e-9
+    assert done == pytest.approx(_own_path_m(segment), rel=0.02)
+    assert all(s.prop_path_m == done for s in snaps[-5:])  # at rest it stays
+
+
+def test_a_segment_routed_by_way_of_a_safe_point_says_so(library: Library) -> None:
+    segment = library.segment(1, 14)
+    assert segment.via == (20,)
+    executor = UR5Executor(SCENE, library)
+    executor.step(0.0, 1)
+    started = executor.step(FRAME_S, 14).events
+    assert [(e.kind, e.via) for e in started] == [("segment_start", (20,))]
+    k, snap = 2, None
+    while k * FRAME_S < segment.duration_s + 0.5:
+        snap = executor.step(k * FRAME_S, 14)
+        k += 1
+    executor.close()
+    assert snap is not None and not snap.moving
+    straight = float(np.linalg.norm(np.subtract(SCENE.point(14).position, SCENE.point(1).position)))
+    assert snap.prop_path_m is not None and snap.prop_path_m > straight * 1.05  # the detour shows
+    assert snap.prop_path_m == pytest.approx(_own_path_m(segment), rel=0.02)
+
+
+def test_a_preempting_segment_has_no_route_and_a_stop_adds_its_braking(library: Library) -> None:
+    executor = UR5Executor(SCENE, library, mode="preempt")
+    events: list[Event] = []
+    for k in range(0, 200):
+        t = k * FRAME_S
+        snap = executor.step(t, 2 if t < 0.1 else 11 if t < 1.0 else 3)
+        events += snap.events
+    executor.close()
+    preempting = [e for e in events if e.kind == "segment_start" and e.point_from is None]
+    assert preempting and all(e.via == () for e in preempting)
+    # the stale stop: the path goes on by the braking distance, then stays
+    stopper = UR5Executor(SCENE, library)
+    stopper.step(0.0, 2)
+    stopper.step(FRAME_S, 11)
+    moving = stopper.step(0.4, 11)
+    held = stopper.step(2.0, 11)
+    assert held.events[0].kind == "hold" and held.events[0].at == pytest.approx(0.4 + 0.5, abs=PERIOD_S)
+    assert held.prop_path_m is not None and moving.prop_path_m is not None
+    assert held.prop_path_m > moving.prop_path_m
+    assert (stopper.step(2.5, 11).prop_path_m or 0.0) > held.prop_path_m  # planned from there, on again
+    stopper.close()
+
+
+@pytest.mark.parametrize("mode", ["complete", "preempt"])
+def test_the_clearance_certifier_changes_no_decision(
+    library: Library, monkeypatch: pytest.MonkeyPatch, mode: str
+) -> None:
+    """The same joints, events and stops with every clearance check made in pybullet."""
+    from services.executor.robot import ClearanceBound
+
+    detections = [(0.0, 2), (0.1, 11), (1.0, 3), (2.5, 12), (3.0, 24), (4.5, 1), (6.0, 14)]
+
+    def run() -> tuple[list[tuple[float, str, int | None, int | None]], np.ndarray]:
+        executor = UR5Executor(SCENE, library, mode=mode)  # type: ignore[arg-type]
+        executor.step(0.0, 2)
+        executor.min_clearance_m = 0.09
+        events = play(executor, detections, 9.0)
+        joints = np.array(executor.step(9.0, 14).joints)
+        executor.close()
+        return events, joints
+
+    certified = run()
+    monkeypatch.setattr(ClearanceBound, "MARGIN_M", float("inf"))  # nothing is certified
+    measured = run()
+    assert certified[0] == measured[0]
+    assert np.array_equal(certified[1], measured[1])
+    assert any(kind == "protective_stop" for _, kind, _, _ in certified[0]) or mode == "preempt"
+
+
+def test_the_kinematic_stand_in_stamps_its_events_and_sums_its_moves() -> None:
+    from services.executor.core import KinematicExecutor
+
+    executor = KinematicExecutor(SCENE, speed_m_s=0.25)
+    executor.step(0.0, 2)
+    snaps = [executor.step(k * 0.1, 11) for k in range(1, 80)]
+    events = [(k, e) for k, s in enumerate(snaps, 1) for e in s.events]
+    assert all(e.at == pytest.approx(k * 0.1) for k, e in events)
+    straight = float(np.linalg.norm(np.subtract(SCENE.point(11).position, SCENE.point(2).position)))
+    assert snaps[-1].prop_path_m == pytest.approx(straight, abs=1e-9)
+
+
+def test_cell_modes_pick_each_cells_mode_from_the_command_line() -> None:
+    from pydantic import ValidationError
+
+    from services.executor.__main__ import ExecutorSettings
+    from services.runtime.settings import parse_settings
+
+    for argv in (
+        ["--cell-modes", '{"*-preempt-*": "preempt", "lab-*": "complete"}'],
+        ["--cell-modes", "*-preempt-*=preempt,lab-*=complete"],
+        ["--cell-modes", "*-preempt-*=preempt", "--cell-modes", "lab-*=complete"],
+    ):
+        settings = parse_settings(ExecutorSettings, [*argv, "--cell", "*", "--mode", "preempt"])
+        assert settings.cell_modes == {"*-preempt-*": "preempt", "lab-*": "complete"}
+        assert settings.mode_of("s1-preempt-3") == "preempt"
+        assert settings.mode_of("lab-preempt-1") == "preempt"  # both match: the first wins
+        assert settings.mode_of("lab-2") == "complete"
+        assert settings.mode_of("other") == "preempt"  # no match: ``mode``
+    assert parse_settings(ExecutorSettings, []).mode_of("any") == "complete"
+    with pytest.raises(ValidationError, match="'quick'"):
+        parse_settings(ExecutorSettings, ["--cell-modes", '{"a*": "quick"}'])

@@ -1,0 +1,252 @@
+"""``hapticflow eval``: every strategy over every session, through the processes and in-process.
+
+The two runs must give the same trial metrics (latency apart, which only the processes have);
+the report says whether they did, trial by trial. ``--in-process`` skips the processes (the fast
+path for sweeps).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from schemas.messages import TrialMetrics
+from services.evaluation.figures import prediction_figure, trial_figures
+from services.evaluation.inprocess import RunResult, ServiceArgs, evaluate
+from services.evaluation.pipeline import run_pipeline
+from services.evaluation.report import write_report
+from services.evaluation.runs import SETTLE_S, build_plan, service_args
+from services.tracker_bridge.plan import ReplayPlan
+from services.tracker_bridge.sessions import SessionFile, bundled_sessions, load_any_session
+
+SWEEP_FLAGS = {  # sweep name → (service, flag)
+    "r": ("selector", "--r"),
+    "alpha": ("selector", "--alpha"),
+    "window": ("predictor", "--window-s"),
+    "horizon": ("predictor", "--horizon-frac"),
+}
+
+
+@contextmanager
+def _bar(label: str, total: int) -> Iterator[Callable[[int], None]]:
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, transient=False) as progress:
+        task = progress.add_task(label, total=total)
+        yield lambda n: progress.advance(task, n)
+
+
+def trial_record(session: SessionFile, run_info: Any, metrics: TrialMetrics) -> dict[str, Any]:
+    m = metrics.model_dump()
+    return {
+        "session": session.path.stem,
+        "trial": run_info.trial,
+        "from_point": run_info.from_point,
+        "to_point": run_info.to_point,
+        "strategy": m.pop("strategy"),
+        "executor_mode": m.pop("executor_mode"),
+        **m,
+    }
+
+
+def comparable(metrics: TrialMetrics | None) -> dict[str, Any] | None:
+    return None if metrics is None else metrics.model_dump(exclude={"latency"})
+
+
+def compare(pipeline: dict[str, TrialMetrics | None], inproc: dict[str, TrialMetrics | None]) -> list[str]:
+    """The cells whose metrics differ between the two runs, with the first differing field."""
+    differ = []
+    for cell in sorted(set(pipeline) | set(inproc)):
+        a, b = comparable(pipeline.get(cell)), comparable(inproc.get(cell))
+        if a != b:
+            field = next((k for k in (a or b or {}) if (a or {}).get(k) != (b or {}).get(k)), "missing")
+            differ.append(
+                f"{cell}: {field} processes {(a or {}).get(field)!r} vs in-process {(b or {}).get(field)!r}"
+            )
+    return differ
+
+
+def load_sessions(paths: Sequence[Path], cache: Path) -> list[SessionFile]:
+    return [load_any_session(p, cache) for p in (paths or bundled_sessions())]
+
+
+def _figure_trial(sessions: Sequence[SessionFile]) -> tuple[int, int]:
+    """The trial the figures show: the paper's 2→11 if a session has one, else the first."""
+    for i, s in enumerate(sessions):
+        for info in s.trials:
+            if (info.from_point, info.to_point) == (2, 11):
+                return i, info.trial
+    return 0, sessions[0].trials[0].trial
+
+
+def figures(
+    sessions: Sequence[SessionFile],
+    records: Sequence[dict[str, Any]],
+    modes: Sequence[str],
+    args: ServiceArgs,
+    out: Path,
+    settle_s: float,
+) -> list[Path]:
+    index, trial = _figure_trial(sessions)
+    session = sessions[index]
+    chosen = [r for r in records if r["session"] == session.path.stem and r["trial"] == trial]
+    made: list[Path] = []
+    for mode in modes:
+        by_strategy = {r["strategy"]: r for r in chosen if r["executor_mode"] == mode}
+        if not by_strategy:
+            continue
+        end_t = max((d["t"] for r in by_strategy.values() for d in r["timeline"]), default=0.0)
+        end_t = max([end_t, *(s["end_t"] or 0.0 for r in by_strategy.values() for s in r["segments"])]) + 0.5
+        made += trial_figures(by_strategy, end_t, out, mode)
+    # Fig. 13: the predictor's z for that trial (the predictor does not depend on the strategy)
+    plan = build_plan([session], ["STB"], modes[:1], settle_s, trials=[trial])
+    run = evaluate(plan, args, workers=1, keep_frames=True)[0]
+    t0 = run.info.stamp
+    pairs = [(f, p) for f, p in zip(run.frames, run.predictions, strict=True) if p is not None and p.valid]
+    if pairs:
+        from services.predictor.__main__ import PredictorSettings
+        from services.runtime.settings import parse_settings
+
+        predictor = parse_settings(PredictorSettings, list(args.predictor))
+        horizon = predictor.window_s * predictor.horizon_frac
+        made.append(
+            prediction_figure(
+                [f.stamp - t0 for f, _ in pairs],
+                [f.hand[2] for f, _ in pairs],
+                [p.mean[2] for _, p in pairs],
+                horizon,
+                "z",
+                out / "prediction-z.png",
+            )
+        )
+    return made
+
+
+def run_eval(
+    session_paths: Sequence[Path],
+    strategies: Sequence[str],
+    modes: Sequence[str],
+    out: Path,
+    in_process_only: bool = False,
+    json_out: Path | None = None,
+    workers: int | None = None,
+    make_figures: bool = True,
+    settle_s: float | None = None,
+) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    sessions = load_sessions(session_paths, out / "sessions")
+    plan = build_plan(sessions, strategies, modes, SETTLE_S if settle_s is None else settle_s)
+    args = service_args(strategies, modes)
+    by_path = {s.path: s for s in sessions}
+    timings: dict[str, float] = {}
+    pipeline_metrics: dict[str, TrialMetrics | None] | None = None
+    if not in_process_only:
+        started = time.monotonic()
+        with (
+            tempfile.TemporaryDirectory(prefix="hapticflow-eval-") as tmp,
+            _bar("five processes", len(plan.runs)) as advance,
+        ):
+            summaries = run_pipeline(plan, args, Path(tmp), advance)
+            (out / "trials.jsonl").write_text("".join(s.model_dump_json() + "\n" for s in summaries.values()))
+        pipeline_metrics = {cell: s.metrics for cell, s in summaries.items()}
+        timings["processes_s"] = time.monotonic() - started
+    started = time.monotonic()
+    with _bar("in-process", len(plan.runs)) as advance:
+        results = evaluate(plan, args, workers, progress=advance)
+    timings["in_process_s"] = time.monotonic() - started
+    inproc = {r.run.cell: r.metrics for r in results}
+    differ = compare(pipeline_metrics, inproc) if pipeline_metrics is not None else []
+    source = pipeline_metrics if pipeline_metrics is not None else inproc
+    records = [
+        trial_record(by_path[r.run.session], r.info, m)
+        for r in results
+        if (m := source.get(r.run.cell)) is not None
+    ]
+    agreement = (
+        "in-process only (no processes run)"
+        if pipeline_metrics is None
+        else f"processes and in-process metrics agree on {len(plan.runs) - len(differ)} of "
+        f"{len(plan.runs)} trials"
+    )
+    notes = [
+        f"{len(sessions)} sessions ({', '.join(s.path.stem for s in sessions)}), {len(plan.runs)} runs: "
+        f"strategies {', '.join(strategies)} × executor modes {', '.join(modes)}; each trial's last frame "
+        f"held {plan.settle_s:.1f} s so the robot can arrive. {agreement}.",
+        *(f"- differs: {d}" for d in differ[:20]),
+        "Times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + ".",
+    ]
+    report = write_report(records, out, modes, notes)
+    made = figures(sessions, records, modes, args, out, plan.settle_s) if make_figures and records else []
+    result = {"report": str(report), "figures": [str(p) for p in made], "trials": records,
+              "agree": not differ, "differences": differ, "timings": timings}  # fmt: skip
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(
+            json.dumps({"trials": records, "differences": differ, "timings": timings}, indent=1)
+        )
+    return result
+
+
+def parse_sweep(items: Sequence[str]) -> list[dict[str, str]]:
+    """``r=0.1,0.2 alpha=0.8`` → every combination, as {name: value}."""
+    axes: list[tuple[str, list[str]]] = []
+    for item in items:
+        name, _, values = item.partition("=")
+        if name not in SWEEP_FLAGS or not values:
+            raise ValueError(
+                f"bad sweep item {item!r}: want NAME=V1,V2,... with NAME one of {sorted(SWEEP_FLAGS)}"
+            )
+        axes.append((name, values.split(",")))
+    return [
+        dict(zip([a for a, _ in axes], combo, strict=True))
+        for combo in itertools.product(*(v for _, v in axes))
+    ]
+
+
+def run_sweep(
+    session_paths: Sequence[Path], strategies: Sequence[str], modes: Sequence[str], sweep: Sequence[str],
+    out: Path, workers: int | None = None,
+) -> Path:  # fmt: skip
+    """In-process, one run of every setting; one table: a row per setting, strategy and mode."""
+    from services.evaluation.report import markdown
+
+    out.mkdir(parents=True, exist_ok=True)
+    sessions = load_sessions(session_paths, out / "sessions")
+    plan: ReplayPlan = build_plan(sessions, strategies, modes)
+    names = ("Td", "Tr", "Dr", "SPd", "SPr", "Dh")
+    rows = [["setting", "ST", "mode", "trials", *names, "min clearance"]]
+    settings = parse_sweep(sweep)
+    with _bar("sweep", len(settings) * len(plan.runs)) as advance:
+        for setting in settings:
+            overrides: dict[str, list[str]] = {}
+            for name, value in setting.items():
+                service, flag = SWEEP_FLAGS[name]
+                overrides.setdefault(service, []).extend([flag, value])
+            results: list[RunResult] = evaluate(
+                plan, service_args(strategies, modes, overrides), workers, progress=advance
+            )
+            label = " ".join(f"{k}={v}" for k, v in setting.items())
+            for strategy, mode in itertools.product(strategies, modes):
+                ms = [r.metrics for r in results if r.metrics and r.metrics.strategy == strategy
+                      and r.metrics.executor_mode == mode]  # fmt: skip
+                row = [label, strategy, mode, str(len(ms))]
+                for name in names:
+                    known = [float(getattr(m, name)) for m in ms if getattr(m, name) is not None]
+                    row.append(f"{sum(known) / len(known):.2f}" if known else "–")
+                clearances = [m.min_clearance_m for m in ms if m.min_clearance_m is not None]
+                row.append(f"{min(clearances):.3f}" if clearances else "–")
+                rows.append(row)
+    path = out / "sweep.md"
+    path.write_text("# Sweep (in-process): mean metrics per setting\n\n" + markdown(rows) + "\n")
+    import csv
+
+    with open(out / "sweep.csv", "w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    return path

@@ -1,0 +1,225 @@
+"""The evaluation in one process: the services' cores chained without Zenoh, frame by frame.
+
+Each run of a ``ReplayPlan`` goes exactly as the five processes take it with nothing dropped
+(DESIGN.md, timing model): the bridge's ``Replay`` of the trial (with its settle tail), the
+predictor core (all active runs' frames fitted as one batch, as the service batches them), the
+selector's ``decide_frame`` with no deadline, the executor core of the cell's mode advanced to
+each frame's stamp, and the recorder's ``TrialBook`` reading the metrics off the same messages.
+So its metrics equal the processes' (a test holds them to it) and it is the fast path for sweeps.
+Runs are spread over worker processes; each worker chains the cores of its runs in turn.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from schemas.messages import (
+    ExecutorEvent,
+    HandPrediction,
+    RobotState,
+    TargetDecision,
+    TrackerFrame,
+    TrialInfo,
+    TrialMetrics,
+)
+from schemas.scene import Scene, load_scene
+from services.executor.__main__ import ExecutorSettings, Robot, event_fields, make_robot, state_fields
+from services.predictor.__main__ import PredictorSettings
+from services.predictor.core import InputError, Prediction, PredictorCore, Sample, make_model
+from services.recorder.core import TrialBook
+from services.runtime.settings import parse_settings
+from services.selector.__main__ import SelectorSettings, decision_fields
+from services.tracker_bridge.core import Replay
+from services.tracker_bridge.plan import PlanRun, ReplayPlan
+from services.tracker_bridge.sessions import SessionFile, load_session, trial_events
+
+
+@dataclass(frozen=True)
+class ServiceArgs:
+    """The command-line flags each service gets, the same for the processes and in-process."""
+
+    predictor: tuple[str, ...] = ()
+    selector: tuple[str, ...] = ()
+    executor: tuple[str, ...] = ()
+
+
+@dataclass
+class RunResult:
+    run: PlanRun
+    info: TrialInfo  # the trial's start, as replayed into the run's cell
+    metrics: TrialMetrics | None
+    frames: list[TrackerFrame]
+    predictions: list[Prediction | None]
+
+
+class _Run:
+    """One cell's chain of cores."""
+
+    def __init__(self, run: PlanRun, session: SessionFile, plan: ReplayPlan, chain: _Chain) -> None:
+        self.run, self.chain = run, chain
+        self.messages = Replay(run.cell).run(trial_events(session, run.trial, plan.settle_s))
+        self.strategy = chain.selector.strategy_of(run.cell)
+        self.robot: Robot = make_robot(chain.executor, chain.scene, chain.library, run.cell)
+        self.book: TrialBook | None = None
+        self.info: TrialInfo | None = None
+        self.frames: list[TrackerFrame] = []
+        self.predictions: list[Prediction | None] = []
+        self.done = False
+
+    def next_frame(self) -> TrackerFrame | None:
+        """Advance to this run's next frame (trial messages are taken on the way)."""
+        for out in self.messages:
+            message = out.message
+            if isinstance(message, TrialInfo):
+                if message.phase == "start":
+                    self.info, self.book = message, TrialBook(message, 0.0)
+                continue
+            return message
+        self.done = True
+        return None
+
+    def answer(self, frame: TrackerFrame, prediction: Prediction | InputError | None) -> None:
+        """The selector, executor and recorder for one frame and its prediction."""
+        assert self.book is not None
+        chain = self.chain
+        # the lineage header of what the services would publish (no wall times in one process)
+        lineage: dict[str, Any] = {
+            "cell": frame.cell, "stamp": frame.stamp, "frame_seq": frame.frame_seq, "seq": 0,
+            "frame_wall": 0.0, "recv_wall": 0.0, "pub_wall": 0.0,
+        }  # fmt: skip
+        self.book.add(frame)
+        if isinstance(prediction, InputError):  # the predictor rejects it: no answer, no decision
+            return
+        self.frames.append(frame)
+        self.predictions.append(prediction)
+        prediction_message = (
+            None
+            if prediction is None
+            else HandPrediction.model_construct(
+                **lineage, valid=prediction.valid, mean=prediction.mean, variance=prediction.variance
+            )
+        )
+        decided = decision_fields(self.strategy, frame, prediction_message, None, chain.scene, chain.params)
+        self.book.add(TargetDecision.model_construct(**lineage, **decided))
+        try:
+            snap = self.robot.step(frame.stamp, decided["point"])
+        except ValueError:
+            return  # the service rejects it as out of order and publishes nothing
+        for event in snap.events:
+            self.book.add(ExecutorEvent.model_construct(**lineage, **event_fields(event)))
+        self.book.add(RobotState.model_construct(**lineage, **state_fields(self.robot, snap)))
+
+    def result(self) -> RunResult:
+        assert self.book is not None and self.info is not None
+        if hasattr(self.robot, "close"):
+            self.robot.close()
+        metrics = self.book.metrics(self.chain.interaction, self.chain.safe_ids)
+        if metrics is not None:
+            metrics = metrics.model_copy(update={"latency": {}})  # no transport in one process
+        return RunResult(self.run, self.info, metrics, self.frames, self.predictions)
+
+
+class _Chain:
+    """The cores' settings and shared data, built from the same flags the services get."""
+
+    def __init__(self, args: ServiceArgs) -> None:
+        from services.executor.__main__ import load_library
+
+        self.predictor = parse_settings(PredictorSettings, list(args.predictor))
+        self.selector = parse_settings(SelectorSettings, list(args.selector))
+        self.executor = parse_settings(ExecutorSettings, list(args.executor))
+        self.scene: Scene = load_scene(self.selector.scene)
+        self.params = self.selector.params()
+        self.library = load_library(self.executor)
+        self.interaction = {p.id: p.position for p in self.scene.interaction}
+        self.safe_ids = frozenset(p.id for p in self.scene.safe)
+
+    def predictor_core(self) -> PredictorCore:
+        s = self.predictor
+        return PredictorCore(
+            lambda: make_model(s.model, s.cv_samples), s.window_s, s.window_s * s.horizon_frac
+        )
+
+
+_CHAINS: dict[ServiceArgs, _Chain] = {}
+_SESSIONS: dict[Path, SessionFile] = {}
+
+
+def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[RunResult]:
+    """The plan's runs, ``plan.lanes`` at a time, their frames fitted as one batch per round."""
+    chain = _CHAINS.get(args)
+    if chain is None:
+        chain = _CHAINS[args] = _Chain(args)
+    predictor = chain.predictor_core()
+    for path in {r.session for r in plan.runs} - set(_SESSIONS):
+        _SESSIONS[path] = load_session(path)
+    sessions = _SESSIONS
+    pending: Iterator[PlanRun] = iter(plan.runs)
+    active: list[_Run] = []
+    results: list[RunResult] = []
+
+    def fill() -> None:
+        while len(active) < plan.lanes:
+            run = next(pending, None)
+            if run is None:
+                return
+            active.append(_Run(run, sessions[run.session], plan, chain))
+
+    fill()
+    while active:
+        stepping = [(r, f) for r in active if (f := r.next_frame()) is not None]
+        samples = [Sample(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for _, f in stepping]
+        for (run, frame), p in zip(stepping, predictor.step_batch(samples) if samples else [], strict=True):
+            run.answer(frame, p)
+        for run in [r for r in active if r.done]:
+            result = run.result()
+            if not keep_frames:
+                result.frames, result.predictions = [], []
+            results.append(result)
+        active = [r for r in active if not r.done]
+        fill()
+    return results
+
+
+def _worker(payload: tuple[str, ServiceArgs, bool]) -> list[RunResult]:
+    plan_json, args, keep_frames = payload
+    return _run_all(ReplayPlan.model_validate_json(plan_json), args, keep_frames)
+
+
+def evaluate(
+    plan: ReplayPlan,
+    args: ServiceArgs,
+    workers: int | None = None,
+    keep_frames: bool = False,
+    progress: Callable[[int], None] | None = None,
+    chunk: int = 14,
+) -> list[RunResult]:
+    """Every run of ``plan`` through the chained cores, in plan order; ``workers`` processes
+    (default: one per core) take chunks of ``chunk`` runs (each worker builds its chain once)."""
+    count = max(1, min(workers or os.cpu_count() or 1, len(plan.runs)))
+    chunks = [plan.runs[i : i + chunk] for i in range(0, len(plan.runs), chunk)]
+    payloads = [(plan.model_copy(update={"runs": c}).model_dump_json(), args, keep_frames) for c in chunks]
+    results: list[RunResult] = []
+    if count == 1:
+        parts: Iterator[list[RunResult]] = map(_worker, payloads)
+        for part in parts:
+            results.extend(part)
+            if progress:
+                progress(len(part))
+    else:
+        with ProcessPoolExecutor(count) as pool:
+            for part in pool.map(_worker, payloads):
+                results.extend(part)
+                if progress:
+                    progress(len(part))
+    order = {r.cell: i for i, r in enumerate(plan.runs)}
+    return sorted(results, key=lambda r: order[r.run.cell])
+
+
+def metrics_by_cell(results: Sequence[RunResult]) -> dict[str, dict[str, Any]]:
+    return {r.run.cell: (r.metrics.model_dump() if r.metrics else {}) for r in results}

@@ -1,0 +1,100 @@
+"""The evaluation through the five real processes (and the router), replaying a plan acked.
+
+The bridge replays the plan's runs side by side (each in its own cell, acknowledged per cell);
+the predictor, selector, executor and recorder each run once, serving every cell. The recorder
+appends each trial's ``TrialSummary`` (with its metrics) to ``<recording>.trials.jsonl`` as the
+trial ends; that file is the result, and its growing length the progress.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from schemas.messages import TrialSummary
+from services.evaluation.inprocess import ServiceArgs
+from services.evaluation.runs import write_plan
+from services.stack import Stack, free_endpoint
+from services.tracker_bridge.plan import ReplayPlan
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a running process (Linux /proc), s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _lines(path: Path) -> int:
+    try:
+        with open(path, "rb") as f:
+            return sum(1 for _ in f)
+    except FileNotFoundError:
+        return 0
+
+
+def run_pipeline(
+    plan: ReplayPlan,
+    args: ServiceArgs,
+    workdir: Path,
+    progress: Callable[[int], None] | None = None,
+    inflight: int = 6,
+    timeout_s: float = 1800.0,
+    cpu: dict[str, float] | None = None,
+) -> dict[str, TrialSummary]:
+    """Every run of ``plan`` through the processes; the recorder's summaries by cell."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    plan_path = write_plan(plan, workdir / "plan.json")
+    recording = workdir / "run.mcap"
+    trials_path = recording.with_name(recording.name + ".trials.jsonl")
+    trials_path.unlink(missing_ok=True)
+    deadline = time.monotonic() + timeout_s
+    with Stack(workdir / "logs") as stack:
+        endpoint = free_endpoint()
+        connect = ("--connect", endpoint, "--cell", "*")
+        stack.start("router", "router", "--listen", endpoint)
+        stack.start("predictor", "predictor", *connect, *args.predictor)
+        stack.start("selector", "selector", *connect, *args.selector)
+        stack.start("executor", "executor", *connect, *args.executor)
+        stack.start("recorder", "recorder", *connect, "--out-file", str(recording))
+        bridge = stack.start(
+            "bridge",
+            "tracker_bridge",
+            *connect,
+            "--plan",
+            str(plan_path),
+            "--pacing",
+            "acked",
+            "--inflight",
+            str(inflight),
+        )
+        seen = 0
+        while seen < len(plan.runs):
+            now = _lines(trials_path)
+            if progress and now > seen:
+                progress(now - seen)
+            seen = now
+            crashed = [
+                n
+                for n, p in stack.procs.items()
+                if p.poll() not in (None, 0) or (n != "bridge" and p.poll() == 0)
+            ]
+            if crashed:
+                raise RuntimeError(
+                    f"{crashed} stopped during the evaluation:\n{stack.log(crashed[0])[-3000:]}"
+                )
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{seen} of {len(plan.runs)} trials summarised in {timeout_s} s")
+            time.sleep(0.2)
+        if cpu is not None:  # what each process spent: where the evaluation's time goes
+            for name, proc in stack.procs.items():
+                if proc.poll() is None:
+                    cpu[name] = cpu_seconds(proc.pid)
+        if bridge.wait(60) != 0:
+            raise RuntimeError(f"the bridge failed:\n{stack.log('bridge')[-3000:]}")
+        stack.stop("recorder")
+    summaries = [
+        TrialSummary.model_validate_json(line) for line in trials_path.read_text().splitlines() if line
+    ]
+    return {s.cell: s for s in summaries}

@@ -1,0 +1,174 @@
+"""The evaluation report: the paper's Tables 4–10 (Markdown and CSV), its relative improvements,
+and figures like its Figs. 13 and 15–21 (matplotlib, PNG).
+
+Cells are mean (sd) over trials; the best strategy of a column is bold (lowest Td, Tr, Dr;
+highest SPd, SPr, Dh). A trial in which the strategy never settled on the final point (Td) or the
+robot never arrived (Tr) leaves that cell out of the mean, and the count of such trials is marked
+(``†n``). The paper's own figures sit under each table for comparison.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+Trial = dict[str, Any]
+LOWER_IS_BETTER = {"Td": True, "Tr": True, "Dr": True, "SPd": False, "SPr": False, "Dh": False}
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    number: int
+    title: str
+    strategies: tuple[str, ...]
+    metrics: tuple[str, ...]
+    route: tuple[int, int] | None  # only the trials of this from→to
+    paper: dict[str, tuple[float, ...]]  # the paper's means, same columns
+
+
+TABLES = (
+    TableSpec(4, "Efficiency without safety, trajectory 2→11", ("STA", "STB"), ("Td", "Tr", "Dr"), (2, 11),
+              {"STA": (7.66, 12.99, 1.24), "STB(EGP)": (7.46, 12.85, 1.24)}),
+    TableSpec(5, "Detection with safety, trajectory 2→11", ("STC", "STD", "STV"), ("Td", "SPd", "Tr", "Dr"),
+              (2, 11), {"STC": (7.87, 2.00, 11.37, 1.38), "STD(EGP)": (8.10, 2.00, 11.26, 1.38)}),
+    TableSpec(6, "Safety of the robot's motion, trajectory 2→11", ("STC", "STD", "STV"), ("SPd", "SPr", "Dh"),
+              (2, 11), {"STC": (2.00, 1.00, 0.95), "STD(EGP)": (2.00, 1.00, 0.95)}),
+    TableSpec(7, "Efficiency, all trials", ("STA", "STB"), ("Td", "Tr", "Dr"), None,
+              {"STA": (6.54, 10.92, 0.80), "STB(EGP)": (6.36, 10.62, 0.80)}),
+    TableSpec(8, "Safety, all trials", ("STC", "STD", "STV"), ("SPd", "SPr", "Dh"), None,
+              {"STC": (1.86, 0.57, 0.82), "STD(EGP)": (2.57, 1.29, 0.96)}),
+    TableSpec(9, "Efficiency with eye gaze, all trials", ("STE", "STF"), ("Td", "Tr", "Dr"), None,
+              {"STE": (6.66, 10.15, 1.30), "STF(EGP)": (6.80, 9.99, 1.36)}),
+    TableSpec(10, "Safety with eye gaze, all trials", ("STE", "STF"), ("SPd", "SPr", "Dh"), None,
+              {"STE": (1.71, 1.14, 0.86), "STF(EGP)": (2.14, 1.43, 0.97)}),
+)  # fmt: skip
+
+# (what, metric, baseline, with prediction, the paper's figure)
+IMPROVEMENTS = (
+    ("robot time", "Tr", "STA", "STB", -0.03),
+    ("safety (Dh)", "Dh", "STC", "STD", +0.17),
+    ("robot time, with gaze", "Tr", "STE", "STF", -0.02),
+    ("safety (Dh), with gaze", "Dh", "STE", "STF", +0.13),
+)
+
+
+def _values(trials: Sequence[Trial], strategy: str, metric: str) -> tuple[list[float], int]:
+    chosen = [t for t in trials if t["strategy"] == strategy]
+    known = [float(t[metric]) for t in chosen if t[metric] is not None]
+    return known, len(chosen) - len(known)
+
+
+def _select(trials: Sequence[Trial], spec: TableSpec, mode: str) -> list[Trial]:
+    return [
+        t
+        for t in trials
+        if t["executor_mode"] == mode
+        and (spec.route is None or (t["from_point"], t["to_point"]) == spec.route)
+    ]
+
+
+def table_rows(trials: Sequence[Trial], spec: TableSpec, mode: str) -> list[list[str]]:
+    """Header row, then one row per strategy: mean (sd) per metric, the best bold."""
+    chosen = _select(trials, spec, mode)
+    means: dict[tuple[str, str], float] = {}
+    cells: dict[tuple[str, str], str] = {}
+    for s in spec.strategies:
+        for m in spec.metrics:
+            known, missing = _values(chosen, s, m)
+            if not known:
+                cells[(s, m)] = "–"
+                continue
+            mean, sd = float(np.mean(known)), float(np.std(known, ddof=1)) if len(known) > 1 else 0.0
+            means[(s, m)] = mean
+            cells[(s, m)] = f"{mean:.2f} ({sd:.2f})" + (f" †{missing}" if missing else "")
+    for m in spec.metrics:
+        ranked = [(means[(s, m)], s) for s in spec.strategies if (s, m) in means]
+        if len(ranked) > 1:
+            best = min(ranked)[0] if LOWER_IS_BETTER[m] else max(ranked)[0]
+            winners = [s for v, s in ranked if math.isclose(v, best, abs_tol=5e-3)]
+            if len(winners) < len(ranked):
+                for s in winners:
+                    cells[(s, m)] = f"**{cells[(s, m)]}**"
+    n = {s: sum(t["strategy"] == s for t in chosen) for s in spec.strategies}
+    rows = [["ST", "trials", *spec.metrics]]
+    rows += [[s, str(n[s]), *(cells[(s, m)] for m in spec.metrics)] for s in spec.strategies]
+    return rows
+
+
+def markdown(rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
+    out += ["| " + " | ".join(r) + " |" for r in rows[1:]]
+    return "\n".join(out)
+
+
+def improvements(trials: Sequence[Trial], mode: str) -> list[dict[str, Any]]:
+    """The paper's relative improvements measured here: mean with prediction / mean without − 1,
+    over the trials where both have the metric."""
+    out = []
+    for what, metric, base, pred, paper in IMPROVEMENTS:
+        pairs: dict[tuple[str, int], dict[str, float]] = {}
+        for t in trials:
+            if t["executor_mode"] == mode and t["strategy"] in (base, pred) and t[metric] is not None:
+                pairs.setdefault((t["session"], t["trial"]), {})[t["strategy"]] = float(t[metric])
+        both = [p for p in pairs.values() if len(p) == 2]
+        ratio = (
+            float(np.mean([p[pred] for p in both]) / np.mean([p[base] for p in both]) - 1) if both else None
+        )
+        out.append(
+            {"what": what, "metric": metric, "baseline": base, "with_prediction": pred,
+             "measured": ratio, "paper": paper, "trials": len(both)}
+        )  # fmt: skip
+    return out
+
+
+def _csv(rows: list[list[str]]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf).writerows([[c.replace("**", "") for c in r] for r in rows])
+    return buf.getvalue()
+
+
+FLAT = ("session", "trial", "from_point", "to_point", "strategy", "executor_mode", "Td", "Tr", "Dr", "SPd",
+        "SPr", "Dh", "min_clearance_m")  # fmt: skip
+
+
+def write_report(trials: Sequence[Trial], out: Path, modes: Sequence[str], notes: Sequence[str] = ()) -> Path:
+    """Tables (Markdown in ``report.md``, one CSV each), improvements and ``trials.csv`` in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    strategies_present = {t["strategy"] for t in trials}
+    lines = ["# hapticflow evaluation", "", *notes, ""]
+    for spec in TABLES:
+        if not set(spec.strategies) & strategies_present:
+            continue
+        for mode in modes:
+            rows = table_rows(trials, spec, mode)
+            if all(r[1] == "0" for r in rows[1:]):
+                continue
+            lines += [f"## Table {spec.number} ({mode}): {spec.title}", "", markdown(rows), ""]
+            (out / f"table{spec.number}-{mode}.csv").write_text(_csv(rows))
+        paper = [["paper", "", *spec.metrics]] + [
+            [k, "", *(f"{v:.2f}" for v in vs)] for k, vs in spec.paper.items()
+        ]
+        lines += [f"Paper's Table {spec.number}:", "", markdown(paper), ""]
+    lines += ["## Relative improvements (with prediction vs without)", ""]
+    rows = [["change", "mode", "measured", "paper", "trials"]]
+    for mode in modes:
+        for imp in improvements(trials, mode):
+            measured = "–" if imp["measured"] is None else f"{imp['measured']:+.1%}"
+            label = f"{imp['what']}: {imp['with_prediction']} vs {imp['baseline']}"
+            rows.append([label, mode, measured, f"{imp['paper']:+.0%}", str(imp["trials"])])
+    lines += [markdown(rows), ""]
+    (out / "improvements.csv").write_text(_csv(rows))
+    with open(out / "trials.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(FLAT)
+        writer.writerows([[t[k] for k in FLAT] for t in trials])
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path

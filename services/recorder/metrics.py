@@ -1,0 +1,178 @@
+"""Trial metrics (paper §V-B) from what one trial's cell produced. Plain values in, metrics out.
+
+``TrialTrace`` collects, per frame, the decision and the robot state, and the executor's events;
+``trial_metrics`` reads the paper's six figures off them, all times from the trial's start:
+
+- **Td**: when the strategy settles on the final point — the last change of decision, if it is to
+  the final point and the decision stays there to the trial's end (else None: never settled).
+- **Tr**: when the robot arrives at the final point to stay (the event's own control-loop time);
+  0 if it started there and never left; None if it is not there at the end.
+- **Dr**: the prop's path length from the start to Tr (to the last state if it never arrived).
+- **SPd**: distinct safe points in the detection timeline.
+- **SPr**: distinct safe points the robot passed through before Tr: ends of completed segments and
+  the safe points a completed library route goes by.
+- **Dh**: mean prop to human-sphere distance over the frames from the start to Tr (or the end).
+
+The final point is the trial's ``to_point``; a trial without one takes the interaction point
+nearest the last hand position.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.messages import Detection, HopLatency, PointKind, SegmentSpan, TrialMetrics, Vec3
+from services.recorder.latency import HOPS, summarise
+
+
+@dataclass(frozen=True)
+class DecisionRecord:
+    stamp: float
+    point: int
+    kind: PointKind
+    rule: str
+    fallback_reason: str | None = None
+    strategy: str | None = None
+
+
+@dataclass(frozen=True)
+class StateRecord:
+    stamp: float
+    prop: Vec3
+    human_distance_m: float
+    prop_path_m: float | None = None
+    mode: str | None = None
+
+
+@dataclass(frozen=True)
+class EventRecord:
+    stamp: float  # when it happened (the control period's time, else the frame's)
+    kind: str
+    point_from: int | None
+    point_to: int | None
+    via: tuple[int, ...] = ()
+
+
+@dataclass
+class TrialTrace:
+    """One trial of one cell, in arrival order of its frames."""
+
+    start_stamp: float
+    to_point: int | None = None
+    last_hand: Vec3 | None = None
+    decisions: list[DecisionRecord] = field(default_factory=list)
+    states: list[StateRecord] = field(default_factory=list)
+    events: list[EventRecord] = field(default_factory=list)
+    latency_s: dict[str, list[float]] = field(default_factory=lambda: {h: [] for h in HOPS})
+
+
+def final_point(trace: TrialTrace, interaction: Mapping[int, Vec3]) -> tuple[int, str]:
+    if trace.to_point is not None:
+        return trace.to_point, "metadata"
+    if trace.last_hand is None or not interaction:
+        raise ValueError("a trial without to_point needs its last hand position and the scene's points")
+    hand = trace.last_hand
+    return min(interaction, key=lambda i: math.dist(interaction[i], hand)), "nearest_to_last_hand"
+
+
+def timeline(trace: TrialTrace) -> list[Detection]:
+    changes: list[Detection] = []
+    for d in trace.decisions:
+        if not changes or changes[-1].point != d.point:
+            changes.append(Detection(t=d.stamp - trace.start_stamp, point=d.point, kind=d.kind, rule=d.rule))
+    return changes
+
+
+def segments(trace: TrialTrace) -> list[SegmentSpan]:
+    spans: list[SegmentSpan] = []
+    open_: dict[str, object] | None = None
+
+    def close(t: float, outcome: str) -> None:
+        nonlocal open_
+        if open_ is not None:
+            spans.append(SegmentSpan.model_validate({**open_, "end_t": t, "outcome": outcome}))
+            open_ = None
+
+    for e in trace.events:
+        t = e.stamp - trace.start_stamp
+        if e.kind == "segment_start" and e.point_to is not None:
+            close(t, "preempted")
+            open_ = {"start_t": t, "from_point": e.point_from, "to_point": e.point_to, "via": e.via}
+        elif e.kind == "arrived":
+            close(t, "arrived")
+        elif e.kind == "protective_stop":
+            close(t, "stopped")
+        elif e.kind == "hold":
+            close(t, "held")
+    if open_ is not None:
+        spans.append(SegmentSpan.model_validate({**open_, "end_t": None, "outcome": "open"}))
+    return spans
+
+
+def _arrival(spans: Sequence[SegmentSpan], trace: TrialTrace, final: int) -> float | None:
+    if not spans:  # never moved: there from the start if it was first sent to the final point
+        first = trace.decisions[0].point if trace.decisions else None
+        return 0.0 if first == final and trace.states else None
+    last = spans[-1]
+    return last.end_t if last.outcome == "arrived" and last.to_point == final else None
+
+
+def hop_summary(samples: Mapping[str, Sequence[float]]) -> dict[str, HopLatency]:
+    return {
+        name: HopLatency.model_validate(v)
+        for name, v in summarise({k: list(s) for k, s in samples.items()}).items()
+    }
+
+
+def trial_metrics(
+    trace: TrialTrace, interaction: Mapping[int, Vec3], safe_ids: frozenset[int]
+) -> TrialMetrics:
+    """The metrics of one trial; ``interaction`` maps interaction-point ids to positions."""
+    final, final_from = final_point(trace, interaction)
+    changes = timeline(trace)
+    td = changes[-1].t if changes and changes[-1].point == final else None
+    spans = segments(trace)
+    tr = _arrival(spans, trace, final)
+    until = trace.start_stamp + tr if tr is not None else math.inf
+    # the frames up to the one in which the robot arrived (at rest there from then on)
+    arrived_in = next((i for i, s in enumerate(trace.states) if s.stamp >= until - 1e-9), None)
+    served = trace.states if arrived_in is None else trace.states[: arrived_in + 1]
+    if served and all(s.prop_path_m is not None for s in served):
+        dr = float(served[-1].prop_path_m or 0.0) - float(served[0].prop_path_m or 0.0)
+    else:  # an executor that does not report its path: the frames' prop positions
+        dr = sum(math.dist(a.prop, b.prop) for a, b in itertools.pairwise(served))
+    passed: set[int] = set()
+    for s in spans:
+        if s.outcome == "arrived" and (tr is None or (s.end_t is not None and s.end_t <= tr + 1e-9)):
+            passed.update(v for v in s.via if v in safe_ids)
+            if s.to_point in safe_ids:
+                passed.add(s.to_point)
+    reasons = Counter(
+        reason for d in trace.decisions if d.fallback_reason for reason in d.fallback_reason.split("; ")
+    )
+    strategies = {d.strategy for d in trace.decisions} - {None}
+    modes = {s.mode for s in trace.states} - {None}
+    return TrialMetrics(
+        strategy=strategies.pop() if len(strategies) == 1 else None,
+        executor_mode=modes.pop() if len(modes) == 1 else None,
+        final_point=final,
+        final_from=final_from,  # type: ignore[arg-type]
+        Td=td,
+        Tr=tr,
+        Dr=dr,
+        SPd=len({c.point for c in changes if c.kind == "safe"}),
+        SPr=len(passed),
+        Dh=float(np.mean([s.human_distance_m for s in served])) if served else None,
+        timeline=changes,
+        segments=spans,
+        min_clearance_m=min((s.human_distance_m for s in trace.states), default=None),
+        fallbacks=dict(reasons),
+        deadline_misses=reasons.get("deadline", 0),
+        latency=hop_summary(trace.latency_s),
+    )
