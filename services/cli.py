@@ -255,10 +255,13 @@ def eval_cmd(
 
     chosen = _names(strategies, ALL_STRATEGIES, "strategies")
     modes = _names(executor_mode, MODES, "executor modes")
-    if sweep:
-        typer.echo(run_sweep(sessions or [], chosen, modes, sweep, out, workers))
+    paths = list(sessions or [])
+    if sweep:  # `--sweep r=0.1,0.2 alpha=0.8,1.0`: the items after the first come as arguments
+        sweep = [*sweep, *(str(p) for p in paths if "=" in p.name and not p.exists())]
+        paths = [p for p in paths if not ("=" in p.name and not p.exists())]
+        typer.echo(run_sweep(paths, chosen, modes, sweep, out, workers).read_text())
         return
-    result = run_eval(sessions or [], chosen, modes, out, in_process, json_out, workers, figures)
+    result = run_eval(paths, chosen, modes, out, in_process, json_out, workers, figures)
     typer.echo(Path(result["report"]).read_text())
     typer.echo(f"report: {result['report']}")
     if not result["agree"]:

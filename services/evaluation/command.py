@@ -28,7 +28,7 @@ from services.tracker_bridge.plan import ReplayPlan
 from services.tracker_bridge.sessions import SessionFile, bundled_sessions, load_any_session
 
 SWEEP_FLAGS = {  # sweep name → (service, flag)
-    "r": ("selector", "--r"),
+    "r": ("selector", "-r"),  # a one-letter setting: pydantic-settings makes it a short flag
     "alpha": ("selector", "--alpha"),
     "window": ("predictor", "--window-s"),
     "horizon": ("predictor", "--horizon-frac"),

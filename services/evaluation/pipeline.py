@@ -57,7 +57,10 @@ def run_pipeline(
         stack.start("predictor", "predictor", *connect, *args.predictor)
         stack.start("selector", "selector", *connect, *args.selector)
         stack.start("executor", "executor", *connect, *args.executor)
-        stack.start("recorder", "recorder", *connect, "--out-file", str(recording))
+        # a trial is summarised once every stage answered its last frame; the grace (for a dead
+        # stage) must outlast any backlog of a loaded machine, or a summary would miss answers
+        grace = ("--trial-grace-s", "120")
+        stack.start("recorder", "recorder", *connect, "--out-file", str(recording), *grace)
         bridge = stack.start(
             "bridge",
             "tracker_bridge",

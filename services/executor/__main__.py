@@ -169,20 +169,21 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
         states.answer(target, received, **state_fields(robot, snap))
 
     def on_idle() -> None:
-        """Between targets: in ``wall`` mode run the arms' control loops up to now (session time
-        estimated from the last target's stamp and the wall time since); in either mode hold a
-        robot whose last target went stale while no new one came. A held robot leaves the loop;
-        once its last target is ``idle_release_s`` old its simulation worlds are freed (the robot
-        is kept: a new target goes on from the same joints, the worlds made again)."""
+        """Between targets, in ``wall`` mode: run the arms' control loops up to now (session time
+        estimated from the last target's stamp and the wall time since), holding a robot whose
+        last target went stale while no new one came. In ``frames`` mode the arm moves only to a
+        target's stamp, so nothing happens between targets (a wall-clock hold would make a slow
+        replay differ from a fast one); a gap in the stamps is held in ``step``. A robot that is
+        held (wall) or waiting (frames) leaves the loop; once its last target is
+        ``idle_release_s`` old its simulation worlds are freed (the robot is kept: a new target
+        goes on from the same joints, the worlds made again)."""
         for cell in list(running):
             target, received, wall = last[cell]
             robot = robots[cell]
             assert isinstance(robot, UR5Executor)
-            if not robot.holding:
-                now = target.stamp + time.monotonic() - wall
-                happened = robot.advance(now) if settings.clock == "wall" else robot.hold_if_stale(now)
-                publish_events(target, received, happened)
-            if robot.holding:
+            if settings.clock == "wall" and not robot.holding:
+                publish_events(target, received, robot.advance(target.stamp + time.monotonic() - wall))
+            if robot.holding or settings.clock == "frames":
                 running.discard(cell)
                 heapq.heappush(releases, (wall + settings.idle_release_s, cell, wall))
         now_wall = time.monotonic()

@@ -82,6 +82,17 @@ def test_accelerated_replay_records_every_frame_once_in_order_byte_identical(
         assert all(v.seq_gaps == 0 for v in s.streams.values()) and s.rejected == {}
         for suffix in ("tracker/frame", "predictor/hand", "selector/target", "executor/state"):
             assert s.streams[suffix].messages == s.frames
+        m = s.metrics  # the trial's metrics, published with it and kept beside the recording
+        assert m is not None and m.strategy == "STD" and m.executor_mode == "complete"
+        assert m.final_point == s.to_point and m.timeline and m.timeline[0].t == 0.0
+        assert set(m.latency) == {
+            "tracker->predictor",
+            "predictor->selector",
+            "selector->executor",
+            "end_to_end",
+        }
+    stored = recording.with_name(recording.name + ".trials.jsonl").read_text().splitlines()
+    assert [TrialSummary.model_validate_json(line) for line in stored] == summaries
 
 
 def short_session(path: Path) -> Path:

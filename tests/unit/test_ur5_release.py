@@ -234,7 +234,10 @@ def test_the_adapter_holds_then_frees_an_idle_cell_and_goes_on_from_its_joints(
     (_, held, released), (_, later, _), (_, _, at_3), (_, _, at_8), (_, running, _) = checkpoints
     assert released == 0 and at_3 == 1 and at_8 == 1  # freed once, when 3 s old
     assert later == held  # held: out of the idle loop until a new target
-    assert running > held  # a new target: back in the loop
+    if clock == "wall":
+        assert running > held  # a new target: back in the loop
+    else:  # the frames' clock: nothing happens between targets (the gap is held in step)
+        assert running == held == 0
     assert [c[2] for c in kept_checkpoints] == [0] * 5
     events = [m["event"] for m in freed if "event" in m]
     assert events[:2] == ["segment_start", "hold"] and "resume" in events
