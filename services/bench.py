@@ -8,7 +8,9 @@ by reason.
 from __future__ import annotations
 
 import json
+import os
 import re
+import sys
 import tempfile
 import time
 from collections import Counter
@@ -17,7 +19,7 @@ from typing import Any
 
 from schemas.codec import decode
 from schemas.keys import TRACKER_FRAME, parse_key
-from schemas.messages import Message, TargetDecision, TrialInfo
+from schemas.messages import Message, RobotState, TargetDecision, TrialInfo
 from services.recorder.latency import hop_latencies, summarise
 from services.runtime.recording import read_messages
 from services.stack import Stack, free_endpoint
@@ -147,3 +149,167 @@ def bench_latency(seconds: float, model: str = "egp", session: Path | None = Non
             "received/published (predictor), decision published (selector), state received/published "
             "(executor)",
         }
+
+
+SOAK_SERVICES = ("router", "predictor", "selector", "executor", "recorder", "bridge")
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident set size of ``pid`` from /proc (``VmRSS``), MB; None once the process is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def _percentile(values: list[float], q: float) -> float | None:
+    if not values:
+        return None
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, round(q / 100 * (len(ordered) - 1))))]
+
+
+def _slope_per_min(points: list[tuple[float, float]]) -> float | None:
+    """Least-squares slope of (seconds, MB) in MB/min."""
+    if len(points) < 2:
+        return None
+    n = len(points)
+    mt = sum(t for t, _ in points) / n
+    mv = sum(v for _, v in points) / n
+    den = sum((t - mt) ** 2 for t, _ in points)
+    return 60.0 * sum((t - mt) * (v - mv) for t, v in points) / den if den else None
+
+
+def bench_soak(
+    minutes: float,
+    model: str = "cgp",
+    session: Path | None = None,
+    sample_s: float = 10.0,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """The five processes at real time (34 Hz, looping the session) for ``minutes``, as ``make up``
+    runs them. Every ``sample_s`` each process's RSS (``/proc/<pid>/status`` VmRSS) and the end to
+    end latency (robot state published − frame published, from ``executor/state`` received live
+    here) of the window since the previous sample; at the end memory growth per process (MB/min,
+    least squares over the samples after the first, and last − first) and the p99 drift (first vs
+    last window), deadline misses from the selector's decisions."""
+    from schemas import keys
+    from services.runtime import Node, Received, ServiceSettings
+
+    cell = "cell0"
+    with tempfile.TemporaryDirectory(prefix="hapticflow-soak-") as tmp, Stack(Path(tmp)) as stack:
+        endpoint = free_endpoint()
+        connect = ("--connect", endpoint)
+        stack.start("router", "router", "--listen", endpoint)
+        stack.start("predictor", "predictor", *connect, "--model", model)
+        stack.start("selector", "selector", *connect)
+        stack.start("executor", "executor", *connect, "--clock", "wall")
+        stack.start("recorder", "recorder", *connect, "--out-file", str(Path(tmp) / "run.mcap"))
+        node = Node("bench_soak", ServiceSettings(cell=cell, connect=[endpoint]))
+        e2e: list[float] = []
+        window = {"states": 0, "decisions": 0, "misses": 0, "fallbacks": 0}
+
+        def on_state(state: RobotState, _r: Received) -> None:
+            e2e.append((state.pub_wall - state.frame_wall) * 1e3)
+            window["states"] += 1
+
+        def on_decision(d: TargetDecision, _r: Received) -> None:
+            window["decisions"] += 1
+            window["fallbacks"] += d.fallback
+            window["misses"] += bool(d.fallback_reason and "deadline" in d.fallback_reason.split("; "))
+
+        node.subscribe(keys.EXECUTOR_STATE, on_state)
+        node.subscribe(keys.SELECTOR_TARGET, on_decision)
+        samples: list[dict[str, Any]] = []
+        try:
+            # the services are up (executor library, predictor JIT) once their tokens are
+            alive: set[str] = set()
+            node.subscribe_liveliness(
+                f"hri/{cell}/alive/*", lambda k, up: alive.add(k.rsplit("/", 1)[1]) if up else None
+            )
+            deadline = time.monotonic() + 120
+            while not {"predictor", "selector", "executor"} <= alive and time.monotonic() < deadline:
+                node.poll(0.1)
+            bridge = stack.start(
+                "bridge", "tracker_bridge", *connect, "--pacing", "realtime", "--loop",
+                "--sessions", str(session or default_session()),
+            )  # fmt: skip
+            started = time.monotonic()
+            next_sample = started + sample_s
+            end = started + minutes * 60.0
+            while True:
+                node.poll(min(0.05, max(0.0, next_sample - time.monotonic())))
+                if bridge.poll() is not None:
+                    raise RuntimeError(f"the bridge stopped:\n{stack.log('bridge')[-2000:]}")
+                now = time.monotonic()
+                if now < next_sample:
+                    continue
+                dead = [n for n in SOAK_SERVICES if stack.procs[n].poll() is not None]
+                sample: dict[str, Any] = {
+                    "t_s": round(now - started, 1),
+                    "rss_mb": {n: rss_mb(stack.procs[n].pid) for n in SOAK_SERVICES},
+                    "e2e_p50_ms": _percentile(e2e, 50),
+                    "e2e_p99_ms": _percentile(e2e, 99),
+                    "e2e_max_ms": max(e2e) if e2e else None,
+                    **window,
+                    "loadavg_1min": os.getloadavg()[0],
+                    "dead": dead,
+                }
+                samples.append(sample)
+                if progress:
+                    rss = " ".join(f"{n}={v:.0f}" for n, v in sample["rss_mb"].items() if v is not None)
+                    print(
+                        f"[soak {sample['t_s']:6.0f} s] e2e p50/p99 {sample['e2e_p50_ms'] or 0:.1f}/"
+                        f"{sample['e2e_p99_ms'] or 0:.1f} ms, states {window['states']}, misses "
+                        f"{window['misses']}, load {sample['loadavg_1min']:.2f}, RSS MB {rss}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                if dead:
+                    raise RuntimeError(f"processes died during the soak: {dead}")
+                e2e.clear()
+                window.update(states=0, decisions=0, misses=0, fallbacks=0)
+                next_sample += sample_s
+                if now >= end:
+                    break
+            stack.stop("bridge")
+        finally:
+            node.close()
+    growth: dict[str, dict[str, float | None]] = {}
+    for name in SOAK_SERVICES:
+        series = [(s["t_s"], s["rss_mb"][name]) for s in samples if s["rss_mb"][name] is not None]
+        steady = series[1:] if len(series) > 2 else series  # the first window still warms up
+        growth[name] = {
+            "first_mb": series[0][1] if series else None,
+            "last_mb": series[-1][1] if series else None,
+            "total_mb": series[-1][1] - series[0][1] if series else None,
+            "mb_per_min": _slope_per_min(steady),
+        }
+    first, last = (samples[0], samples[-1]) if samples else ({}, {})
+    return {
+        "minutes": minutes,
+        "model": model,
+        "sample_s": sample_s,
+        "windows": len(samples),
+        "states": sum(s["states"] for s in samples),
+        "decisions": sum(s["decisions"] for s in samples),
+        "states_per_s": sum(s["states"] for s in samples) / (len(samples) * sample_s) if samples else 0.0,
+        "deadline_misses": sum(s["misses"] for s in samples),
+        "fallbacks": sum(s["fallbacks"] for s in samples),
+        "memory": growth,
+        "e2e_p99_first_ms": first.get("e2e_p99_ms"),
+        "e2e_p99_last_ms": last.get("e2e_p99_ms"),
+        "e2e_p99_drift_ms": (last["e2e_p99_ms"] - first["e2e_p99_ms"])
+        if samples and first.get("e2e_p99_ms") is not None and last.get("e2e_p99_ms") is not None
+        else None,
+        "loadavg_1min": {
+            "min": min(s["loadavg_1min"] for s in samples) if samples else None,
+            "max": max(s["loadavg_1min"] for s in samples) if samples else None,
+        },
+        "samples": samples,
+        "clock": "end to end = executor/state pub_wall − frame_wall (time.time() of the bridge and the "
+        "executor, one machine), received live by the bench process",
+    }

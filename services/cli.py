@@ -188,6 +188,23 @@ def bench_latency(
     typer.echo(write_json(run(seconds, model, session), json_out))
 
 
+@bench_app.command("soak")
+def bench_soak(
+    minutes: Annotated[float, typer.Option(help="How long to run at 34 Hz.")] = 10.0,
+    model: Annotated[str, typer.Option(help="Predictor model.")] = "cgp",
+    sample_s: Annotated[float, typer.Option(help="Seconds between samples.")] = 10.0,
+    session: Annotated[
+        Path | None, typer.Option(help="Session to loop (default: the real kinesis one).")
+    ] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
+) -> None:
+    """The five processes at real time for minutes: RSS growth per process, e2e p99 drift, misses."""
+    from services.bench import bench_soak as run
+    from services.bench import write_json
+
+    typer.echo(write_json(run(minutes, model, session, sample_s), json_out))
+
+
 @bench_app.command("gp")
 def bench_gp(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
