@@ -26,12 +26,15 @@ valid() {
   openssl verify -CAfile "$out/ca.pem" "$out/router.pem" >/dev/null 2>&1 || return 1
 }
 
+mkdir -p "$out"
+# One writer at a time (parallel test runs, `make up` while tests run).
+if command -v flock >/dev/null; then exec 9>"$out/.lock"; flock 9; fi
+
 if valid; then
   echo "make-certs: $out is up to date"
   exit 0
 fi
 
-mkdir -p "$out"
 tmp="$(mktemp -d "$out/.tmp.XXXXXX")"
 trap 'rm -rf "$tmp"' EXIT
 

@@ -1,0 +1,293 @@
+"""The secure profile (deploy/secure/) with real processes: TLS, user/password, access control.
+
+One router and pipeline for the module, on a free TLS port. The certificates are made by
+deploy/secure/make-certs.sh into a temporary folder and the committed json5 profiles are copied
+next to them with their relative paths (run/certs/..., deploy/secure/users.txt) made absolute,
+so this needs neither `make certs` nor a particular working directory.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from schemas import keys
+from schemas.codec import decode, encode, encoding_for
+from schemas.messages import RobotState, ServiceStatus, TargetDecision
+from services.runtime.session import load_config, open_session
+from services.stack import REPO, Stack, free_endpoint
+from services.tracker_bridge.core import Sample
+from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
+from tests.conftest import unique_cell, wait_until
+
+pytestmark = [
+    pytest.mark.security,
+    pytest.mark.skipif(
+        shutil.which("openssl") is None, reason="openssl is needed to make the dev certificates"
+    ),
+]
+
+SECURE = REPO / "deploy" / "secure"
+IDENTITIES = ("router", "tracker_bridge", "predictor", "selector", "executor", "recorder", "observer")
+ZENOH_CLI = str(Path(sys.executable).with_name("zenoh"))
+REAL_SESSION = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
+TRIAL_FRAMES = 102
+
+
+def short_session(path: Path) -> Path:
+    """Two 3 s trials cut from a real session."""
+    frames = load_session(REAL_SESSION).frames
+    trials = []
+    for start, (a, b) in ((0, (2, 11)), (400, (5, 18))):
+        chunk = frames[start : start + TRIAL_FRAMES]
+        trials.append(TrialRecord([Sample(t=f.stamp, hand=f.hand) for f in chunk], a, b, "test"))
+    return write_session(path, "short", trials)
+
+
+class SecureStack:
+    def __init__(self, procs: Stack, profiles: Path, endpoint: str, recording: Path) -> None:
+        self.procs, self.profiles, self.endpoint, self.recording = procs, profiles, endpoint, recording
+
+    def profile(self, identity: str) -> Path:
+        return self.profiles / f"{identity}.json5"
+
+    def session(self, identity: str) -> zenoh.Session:
+        return open_session(self.profile(identity), [self.endpoint], retry_s=10)
+
+    def start(self, name: str, service: str, *args: str) -> None:
+        self.procs.start(name, service, "--zenoh", str(self.profile(service)), *args)
+
+
+def secure_profiles(tmp: Path) -> Path:
+    """Certificates in ``tmp/certs`` and the deploy/secure profiles rewritten to point at them."""
+    certs = tmp / "certs"
+    made = subprocess.run(
+        [str(SECURE / "make-certs.sh"), str(certs)], capture_output=True, text=True, timeout=60
+    )
+    assert made.returncode == 0, made.stderr
+    profiles = tmp / "profiles"
+    profiles.mkdir()
+    for identity in IDENTITIES:
+        text = (SECURE / f"{identity}.json5").read_text()
+        assert '"run/certs/' in text, identity
+        text = text.replace('"run/certs/', f'"{certs}/')
+        text = text.replace('"deploy/secure/users.txt"', json.dumps(str(SECURE / "users.txt")))
+        (profiles / f"{identity}.json5").write_text(text)
+    return profiles
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureStack]:
+    tmp = tmp_path_factory.mktemp("secure")
+    profiles = secure_profiles(tmp)
+    endpoint = free_endpoint().replace("tcp/", "tls/")
+    with Stack(tmp / "logs") as procs:
+        s = SecureStack(procs, profiles, endpoint, tmp / "run.mcap")
+        s.start("router", "router", "--listen", endpoint)
+        for service in ("predictor", "selector"):
+            s.start(service, service, "--connect", endpoint)
+        # the executor serves every cell, so the forged/genuine targets of unique cells reach it
+        s.start("executor", "executor", "--connect", endpoint, "--cell", "*")
+        s.start("recorder", "recorder", "--connect", endpoint, "--out-file", str(s.recording))
+        with s.session("observer") as observer:
+            alive: set[str] = set()
+            observer.liveliness().declare_subscriber(
+                "hri/*/alive/*",
+                lambda sample: alive.add(str(sample.key_expr).rsplit("/", 1)[-1]),
+                history=True,
+            )
+            wait_until(
+                lambda: {"predictor", "selector", "executor", "recorder"} <= alive,
+                60,
+                f"services alive ({alive})",
+            )
+        yield s
+
+
+def target(cell: str, seq: int) -> TargetDecision:
+    now = time.time()
+    return TargetDecision(
+        cell=cell,
+        seq=seq,
+        stamp=seq / 34,
+        frame_seq=seq,
+        frame_wall=now,
+        recv_wall=now,
+        pub_wall=now,
+        strategy="test",
+        point=11,
+        kind="interaction",
+        rule="nn",
+        hand_used=(0.0, 0.0, 0.0),
+    )
+
+
+def put_target(session: zenoh.Session, message: TargetDecision) -> None:
+    session.put(
+        keys.SELECTOR_TARGET.key(message.cell),
+        encode(message),
+        encoding=zenoh.Encoding(encoding_for(TargetDecision)),
+    )
+
+
+class Watch:
+    """An observer session's samples, by key."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self.lock = threading.Lock()
+        self.samples: list[tuple[str, bytes]] = []
+        self.sub = session.declare_subscriber(key_expr, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.samples.append((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def on(self, key: str) -> list[bytes]:
+        with self.lock:
+            return [payload for k, payload in self.samples if k == key]
+
+
+def executor_status(observer: zenoh.Session, cell: str) -> ServiceStatus:
+    replies = [r.ok for r in observer.get(keys.status_key(cell, "executor"), timeout=5) if r.ok is not None]
+    assert len(replies) == 1, replies
+    return decode(replies[0].payload.to_bytes(), ServiceStatus)
+
+
+def test_a_session_without_or_with_wrong_credentials_is_refused(stack: SecureStack) -> None:
+    with stack.session("observer"):  # the router is up and takes a valid identity
+        pass
+    # the observer's profile less its credentials: TLS to the right CA, but no user/password
+    anonymous = load_config("client", [stack.endpoint])
+    ca = load_config(stack.profile("observer")).get_json("transport/link/tls/root_ca_certificate")
+    anonymous.insert_json5("transport/link/tls/root_ca_certificate", ca)
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(anonymous)
+    wrong = load_config(stack.profile("selector"), [stack.endpoint])
+    wrong.insert_json5("transport/auth/usrpwd/password", json.dumps("not-the-password"))
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(wrong)
+    plain = load_config("client", [stack.endpoint.replace("tls/", "tcp/")])
+    with pytest.raises(zenoh.ZError):  # plain TCP to the TLS port: no session either
+        zenoh.open(plain)
+
+
+def test_only_the_selector_identity_can_command_the_executor(stack: SecureStack) -> None:
+    forged_cell, genuine_cell = unique_cell(), unique_cell()
+    with (
+        stack.session("observer") as observer,
+        stack.session("predictor") as predictor,
+        stack.session("selector") as selector,
+    ):
+        watch = Watch(observer, "hri/**")
+        before = executor_status(observer, forged_cell)
+        seq = 0
+
+        def genuine_states() -> int:
+            """A well-formed target from an authenticated identity that is not the selector's,
+            then the same from the selector's, which does move the robot (a state per target)."""
+            nonlocal seq
+            put_target(predictor, target(forged_cell, seq))
+            put_target(selector, target(genuine_cell, seq))
+            seq += 1
+            return len(watch.on(keys.EXECUTOR_STATE.key(genuine_cell)))
+
+        wait_until(lambda: genuine_states() >= 3, 30, "robot states for the selector's targets", interval=0.1)
+        time.sleep(0.5)
+        after = executor_status(observer, forged_cell)
+        assert watch.on(keys.SELECTOR_TARGET.key(forged_cell)) == []  # dropped at the router
+        assert watch.on(keys.EXECUTOR_STATE.key(forged_cell)) == []
+        assert len(watch.on(keys.SELECTOR_TARGET.key(genuine_cell))) == seq
+        got = after.messages_in.get("selector/target", 0) - before.messages_in.get("selector/target", 0)
+        assert got == seq, (before.messages_in, after.messages_in)  # the forged ones never arrived
+        assert after.rejected == before.rejected
+
+
+def test_the_observer_sees_everything_and_publishes_nothing(stack: SecureStack) -> None:
+    cell = unique_cell()
+    with (
+        stack.session("observer") as observer,
+        stack.session("observer") as witness,
+        stack.session("selector") as selector,
+    ):
+        watch = Watch(witness, "hri/**")
+        for seq in range(5):
+            put_target(observer, target(cell, seq))
+            observer.put(f"hri/{cell}/tracker/frame", b"from the observer")
+            observer.put(f"hri/{cell}/executor/state", b"from the observer")
+            time.sleep(0.05)
+        seq = 100
+
+        def seen() -> bool:
+            nonlocal seq
+            put_target(selector, target(cell, seq))
+            seq += 1
+            return bool(watch.on(keys.EXECUTOR_STATE.key(cell)))
+
+        wait_until(seen, 30, "the observer to see the executor's state", interval=0.1)
+        time.sleep(0.5)
+        # everything it saw came from the services: the targets it put never got out
+        assert all(decode(p, TargetDecision).seq >= 100 for p in watch.on(keys.SELECTOR_TARGET.key(cell)))
+        assert watch.on(f"hri/{cell}/tracker/frame") == []
+        assert all(decode(p, RobotState).frame_seq >= 100 for p in watch.on(keys.EXECUTOR_STATE.key(cell)))
+        # it may query every service's status; liveliness of all of them is visible
+        assert executor_status(observer, cell).service == "executor"
+        tokens = {str(r.ok.key_expr) for r in observer.liveliness().get("hri/*/alive/*", timeout=5) if r.ok}
+        assert {"hri/cell0/alive/predictor", "hri/cell0/alive/selector"} <= tokens, tokens
+
+
+def test_a_short_session_replays_end_to_end_through_the_secure_profile(
+    stack: SecureStack, tmp_path: Path
+) -> None:
+    session = short_session(tmp_path / "short.mcap")
+    n_frames = 2 * TRIAL_FRAMES
+    watch_log = open(tmp_path / "watch.log", "w")
+    # the zenoh CLI with the observer's profile, as a person would watch the stack
+    cli = [ZENOH_CLI, "--config", str(stack.profile("observer")), "--connect", stack.endpoint]
+    watcher = subprocess.Popen(
+        [*cli, "subscribe", "-k", "hri/cell0/executor/**", "--decoder", "hapticflow"],
+        stdout=watch_log,
+        stderr=subprocess.STDOUT,
+        cwd=REPO,
+    )
+    try:
+        with stack.session("observer") as observer:
+            watch = Watch(observer, "hri/cell0/**")
+            time.sleep(0.5)
+            stack.start(
+                "bridge", "tracker_bridge", "--connect", stack.endpoint, "--pacing", "acked",
+                "--sessions", str(session),
+            )  # fmt: skip
+            assert stack.procs.procs["bridge"].wait(60) == 0, stack.procs.log("bridge")
+            state_key = keys.EXECUTOR_STATE.key("cell0")
+            wait_until(lambda: len(watch.on(state_key)) >= n_frames, 10, "a robot state per frame")
+            lineage = sorted(decode(p, RobotState).frame_seq for p in watch.on(state_key))
+            assert lineage == list(range(n_frames))
+            wait_until(
+                lambda: len(watch.on(keys.RECORDER_TRIAL.key("cell0"))) == 2,
+                30,
+                "the recorder's trial summaries",
+            )
+            wait_until(
+                lambda: "executor/state" in (tmp_path / "watch.log").read_text(), 10, "the CLI's lines"
+            )
+    finally:
+        watcher.terminate()
+        watcher.wait(10)
+        watch_log.close()
+    lines = [
+        json.loads(line) for line in (tmp_path / "watch.log").read_text().splitlines() if line.startswith("{")
+    ]
+    assert any(line["key"] == "hri/cell0/executor/state" and "message" in line for line in lines)
+    trial_lines = [
+        line for line in stack.procs.log("recorder").splitlines() if "] " in line and " trial " in line
+    ]
+    assert len(trial_lines) == 2, stack.procs.log("recorder")
