@@ -126,6 +126,13 @@ def state_fields(robot: Robot, snap: RobotSnapshot) -> dict[str, Any]:
     }
 
 
+def restarted(previous: TargetDecision, target: TargetDecision) -> bool:
+    """``target`` comes from frames that started again: earlier frame lineage and session time
+    than the previous target of its cell (a late old target would have a lower selector seq, which
+    the node refuses before this)."""
+    return target.frame_seq < previous.frame_seq and target.stamp < previous.stamp
+
+
 def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
     scene = load_scene(settings.scene)
     library = load_library(settings)  # from the cache: built in ``prepare`` if it was missing
@@ -157,8 +164,23 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
         robot = robots.get(target.cell)
         if robot is None:
             robot = robots[target.cell] = new_robot(target.cell)
+        previous = last.get(target.cell)
+        if previous is not None and restarted(previous[0], target):
+            # the selector's seq went on (the node checked it) but the frames' lineage and session
+            # time began again: the tracker restarted. Without this every target would be refused
+            # as going back in time until the new stamps passed the old ones.
+            node.log.warning(
+                "cell %s: frames restarted (frame_seq %d after %d, stamp %.3f after %.3f):"
+                " holding, then following the new session clock",
+                target.cell, target.frame_seq, previous[0].frame_seq, target.stamp, previous[0].stamp,
+            )  # fmt: skip
+            robot.restart_clock(target.stamp)
+            previous = None  # its clock is not this one's
+        now = None  # real time: the session time now, from the previous target and the wall since
+        if settings.clock == "wall" and previous is not None:
+            now = previous[0].stamp + time.monotonic() - previous[2]
         try:
-            snap = robot.step(target.stamp, target.point)
+            snap = robot.step(target.stamp, target.point, now)
         except ValueError as err:
             node.reject(received.key, DecodeError("out_of_order", str(err)))
             return

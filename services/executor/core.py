@@ -59,7 +59,13 @@ class KinematicExecutor:
         self.holding = False
         self.path_m = 0.0  # the prop's path length (the sum of its straight moves)
 
-    def step(self, stamp: float, target: int) -> RobotSnapshot:
+    def restart_clock(self, stamp: float) -> None:
+        """The targets' session clock started again (the tracker restarted): the next target, at
+        ``stamp``, is taken as after a stale gap (hold, resume, no motion over it)."""
+        if self.last_stamp is not None:
+            self.last_stamp = stamp - self.stale_timeout_s - 1e-6
+
+    def step(self, stamp: float, target: int, now_stamp: float | None = None) -> RobotSnapshot:
         goal = self.scene.point(target).position
         events: list[Event] = []
         if self.prop is None:  # the robot starts where it is first sent

@@ -314,7 +314,11 @@ def plan(
         elif clearance < limits.min_clearance_m:
             reasons.append(f"{clearance:.3f} m from the human sphere (< {limits.min_clearance_m} m)")
         else:
-            t, q = time_parameterise(scene, waypoints, speed, limits)
+            try:
+                t, q = time_parameterise(scene, waypoints, speed, limits)
+            except RuntimeError as err:  # toppra finds none from some stopped states: try the next
+                reasons.append(str(err))
+                continue
             return t, q, clearance, via
     return "; ".join(reasons)
 

@@ -74,7 +74,8 @@ class UR5Executor:
         self.segment_t = 0.0  # time into the segment, s
         self.latest: int | None = None
         self.clock: float | None = None  # session time the simulation has reached
-        self.last_target_stamp: float | None = None
+        self.last_target_stamp: float | None = None  # when the last target took effect (session time)
+        self.last_own_stamp: float | None = None  # the last target's own stamp (they must not go back)
         self.holding = False
         self.stopped = False  # a protective stop: no motion until a new target
         self.preempt_to: int | None = None  # preempt: a target to replan to as soon as it is safe
@@ -86,7 +87,10 @@ class UR5Executor:
         self._geometry: tuple[tuple[float, ...], tuple[float, float, float], tuple[float, ...], float] | None
         self._geometry = None
 
-    def step(self, stamp: float, target: int) -> RobotSnapshot:
+    def step(self, stamp: float, target: int, now_stamp: float | None = None) -> RobotSnapshot:
+        """Advance to ``stamp`` and take ``target``. ``now_stamp`` (real time): the adapter's
+        estimate of the session time now; while the arm holds, its clock runs on to it, so a
+        target delayed on the way by more than the timeout is seen as stale."""
         if target not in self.library.configurations:
             raise ValueError(f"target {target} is not a point of the scene")
         events: list[Event] = []
@@ -98,9 +102,22 @@ class UR5Executor:
             self._path_q = self.robot.getActualQ()
             self._path_p = ur5.point_position(self._path_q, self.scene.prop_offset)
         assert self.clock is not None and self.last_target_stamp is not None
+        if self.last_own_stamp is not None and stamp < self.last_own_stamp:
+            raise ValueError(f"stamp {stamp} before the previous target's {self.last_own_stamp}")
+        self.last_own_stamp = stamp
+        if self.holding and now_stamp is not None:
+            self.clock = max(self.clock, now_stamp)  # held: time passes, the arm does not move
+        if self.clock - stamp > self.stale_timeout_s:
+            # real time: a target delayed on its way for longer than the timeout is stale when it
+            # comes (the arm's clock ran on by the wall): it is not acted on, the arm holds
+            if not self.holding:
+                self._halt()
+                self.holding = True
+                age = f"target {self.clock - stamp:.3f} s old: holding"
+                events.append(Event("hold", self.at_point, target, age, self.clock))
+            return self._snapshot(events)
+        resuming = self.holding
         if stamp < self.clock:
-            if stamp < (self.last_target_stamp or stamp):
-                raise ValueError(f"stamp {stamp} before the previous target's {self.last_target_stamp}")
             stamp = self.clock  # the wall clock ran the arm past this stamp: the target applies now
         if stamp - self.last_target_stamp > self.stale_timeout_s:
             # the robot went on until the last target went stale, then stopped; the rest of the
@@ -111,6 +128,8 @@ class UR5Executor:
             self._halt()
             events.append(Event("resume", self.at_point, target, "fresh target", stamp))
             self.clock = stamp
+        elif resuming:  # held (stale in real time): a fresh target again
+            events.append(Event("resume", self.at_point, target, "fresh target", stamp))
         self._advance(stamp, events)  # up to this target's stamp the previous target holds
         self.holding = False
         if target != self.latest:
@@ -121,6 +140,16 @@ class UR5Executor:
         self.latest, self.last_target_stamp = target, stamp
         self._start_if_idle(events)
         return self._snapshot(events)
+
+    def restart_clock(self, stamp: float) -> None:
+        """The targets' session clock started again (the tracker restarted from its first frame):
+        the next target, at ``stamp``, is taken as after a stale gap (hold, then resume from
+        where the arm is), not refused as going back in time."""
+        if self.robot is None:
+            return
+        self.clock = stamp
+        self.last_target_stamp = stamp - self.stale_timeout_s - PERIOD_S
+        self.last_own_stamp = None
 
     def _advance(self, until: float, events: list[Event]) -> None:
         """Run the 125 Hz control loop up to session time ``until``."""

@@ -4,12 +4,31 @@ Plain values in (time, hand, optional tracker velocity), a ``Prediction`` out; n
 window is kept in session time, so a dropped tracker frame leaves a gap in time instead of
 shifting the horizon. Baselines here: ``none`` (hold the last sample) and ``cv`` (constant
 velocity by least squares over the last few samples); the GP models (``gp/``) share the interface.
+
+Tracker faults lower the confidence of every model alike (the models themselves see only a
+window of samples, and a gap in it does not widen their posterior: measured, the variance after a
+1 s dropout was lower than before it, and a frozen tracker drove it to ~1e-7 m²). The core flags:
+
+- a **gap**: the newest sample more than ``gap_s`` (0.1 s, three missed frames at 34 Hz) after the
+  one before;
+- a **jump**: the hand more than ``jump_m`` (0.2 m, ~7 m/s at 34 Hz; reaches peak at ~1.8 m/s)
+  from the sample before;
+- a **freeze**: ``freeze_frames`` (5) or more identical positions in a row (a live tracker's noise
+  never repeats a position; the bundled sessions repeat one at most 3 times).
+
+From a fault until ``recover_frames`` (10 = 0.3 s) samples have followed it, predictions are
+``valid = False`` (the selector then decides without them, reason ``prediction_not_valid``) and
+their variance is at least (``unknown_speed_m_s`` · (unobserved time + horizon) + jump)² per axis:
+what a hand moving at up to 2 m/s could have done unseen. The mean stays the model's. Faults are
+counted per kind in ``faults`` (the predictor's status ``extra``).
 """
 
 from __future__ import annotations
 
+import math
 import time
 import zlib
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Final, Protocol
@@ -137,6 +156,9 @@ class _Track:
         self._has_v = np.zeros(capacity, dtype=bool)
         self.head = self.tail = 0
         self._without_v = 0  # samples in the window that came without a tracker velocity
+        self.since_fault = 1 << 30  # samples since the last gap, jump or freeze
+        self.fault_sigma = 0.0  # the last fault's standard deviation floor, m
+        self.identical = 0  # samples in a row equal to the one before
 
     @property
     def t(self) -> np.ndarray:
@@ -186,14 +208,35 @@ class PredictorCore:
     """One window and one model per cell; both restart when a new trial (or session) begins,
     so a cell's predictions do not depend on what other cells or earlier trials did."""
 
-    def __init__(self, model: Callable[[], Model], window_s: float, horizon_s: float) -> None:
+    def __init__(
+        self,
+        model: Callable[[], Model],
+        window_s: float,
+        horizon_s: float,
+        *,
+        gap_s: float = 0.1,
+        jump_m: float = 0.2,
+        freeze_frames: int = 5,
+        recover_frames: int = 10,
+        unknown_speed_m_s: float = 2.0,
+    ) -> None:
         if window_s <= 0 or horizon_s < 0:
             raise ValueError(f"window {window_s} s and horizon {horizon_s} s must be positive")
         self.new_model = model
         self.model_name = model().name
         self.window_s = window_s
         self.horizon_s = horizon_s
+        self.gap_s = gap_s
+        self.jump_m = jump_m
+        self.freeze_frames = freeze_frames
+        self.recover_frames = recover_frames
+        self.unknown_speed_m_s = unknown_speed_m_s
+        self.faults: Counter[str] = Counter()  # gap, jump, frozen: onsets seen
         self._tracks: dict[str, _Track] = {}
+
+    def reset(self, cell: str) -> None:
+        """Forget ``cell``'s window and model (its frames started again: a restarted tracker)."""
+        self._tracks.pop(cell, None)
 
     def step(
         self, cell: str, session: str, trial: int, t: float, hand: Vec3, velocity: Vec3 | None
@@ -221,10 +264,44 @@ class PredictorCore:
             track = self._tracks[s.cell] = _Track(key, self._model_for(s.cell))
         elif s.t <= track.t[-1]:
             raise InputError("out_of_order", f"stamp {s.t} not after {track.t[-1]} in cell {s.cell!r}")
+        else:
+            self._check_faults(track, s)
         track.append(s.t, s.hand, s.velocity)
         # The window is (t - w, t]: at 34 Hz, w = 2.0 s holds the paper's 68 frames.
         track.trim(s.t - self.window_s + 1e-9)
         return track
+
+    def _check_faults(self, track: _Track, s: Sample) -> None:
+        """Flag a gap, jump or freeze between the track's newest sample and ``s``."""
+        last_t, last_x = float(track.t[-1]), track.x[-1]
+        dt = s.t - last_t
+        step = math.dist(s.hand, (float(last_x[0]), float(last_x[1]), float(last_x[2])))
+        track.identical = track.identical + 1 if step == 0.0 else 0
+        track.since_fault += 1
+        sigma = None
+        if dt > self.gap_s:
+            self.faults["gap"] += 1
+            sigma = self.unknown_speed_m_s * (dt + self.horizon_s)
+        if step > self.jump_m:
+            self.faults["jump"] += 1
+            sigma = step + self.unknown_speed_m_s * (dt + self.horizon_s)
+        if track.identical >= self.freeze_frames - 1:
+            if track.identical == self.freeze_frames - 1:
+                self.faults["frozen"] += 1
+            frozen_s = s.t - float(track.t[max(0, len(track.t) - track.identical)])
+            sigma = max(sigma or 0.0, self.unknown_speed_m_s * (frozen_s + self.horizon_s))
+        if sigma is not None:
+            track.since_fault = 0
+            track.fault_sigma = sigma
+
+    def _after_fault(self, track: _Track, p: Prediction) -> Prediction:
+        """``p`` as the core reports it: not valid, and at least the fault's variance, while the
+        track has not recovered from its last fault."""
+        if track.since_fault >= self.recover_frames:
+            return p
+        floor = track.fault_sigma**2
+        variance = (max(p.variance[0], floor), max(p.variance[1], floor), max(p.variance[2], floor))
+        return Prediction(False, p.mean, variance, p.fit_ms, p.hyperparameters)
 
     def step_batch(self, samples: list[Sample]) -> list[Prediction | InputError]:
         """Advance many cells at once; the GP fits run as one batch per round of distinct cells.
@@ -238,10 +315,11 @@ class PredictorCore:
         from services.predictor.gp.models import GPJob, StateSpaceGP, fit_batch  # optional: numba
 
         results: list[Prediction | InputError | None] = [None] * len(samples)
+        tracks: list[_Track | None] = [None] * len(samples)
         jobs: list[tuple[int, GPJob]] = []
         for i, sample in enumerate(samples):
             try:
-                track = self._window(sample)
+                track = tracks[i] = self._window(sample)
             except InputError as err:
                 results[i] = err
                 continue
@@ -259,4 +337,10 @@ class PredictorCore:
         if jobs:
             for (i, _), p in zip(jobs, fit_batch([job for _, job in jobs]), strict=True):
                 results[i] = p
-        return [r for r in results if r is not None]
+        out: list[Prediction | InputError] = []
+        for r, fitted in zip(results, tracks, strict=True):
+            if isinstance(r, Prediction) and fitted is not None:
+                r = self._after_fault(fitted, r)
+            if r is not None:
+                out.append(r)
+        return out

@@ -95,10 +95,20 @@ def trial_line(summary: TrialSummary) -> str:
     return line if summary.metrics is None else f"{line}\n    {metrics_text(summary.metrics)}"
 
 
+def fresh_path(path: Path) -> Path:
+    """``path``, or ``<stem>-1.mcap``, ``-2`` … if it exists: a recorder restarted within the second
+    it started in (supervisord restarts a crashed one at once) must not truncate the file of the
+    one before, which holds everything up to its last flush."""
+    candidate, n = path, 0
+    while candidate.exists():
+        n += 1
+        candidate = path.with_name(f"{path.stem}-{n}{path.suffix}")
+    return candidate
+
+
 def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
-    path = (
-        settings.out_file
-        or settings.out_dir / f"{datetime.now(UTC):%Y%m%dT%H%M%S}-{node.cell.replace('*', 'all')}.mcap"
+    path = settings.out_file or fresh_path(
+        settings.out_dir / f"{datetime.now(UTC):%Y%m%dT%H%M%S}-{node.cell.replace('*', 'all')}.mcap"
     )
     recording = McapRecording(path)
     node.log.info("recording to %s", path)

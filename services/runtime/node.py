@@ -29,6 +29,8 @@ from services.runtime.settings import ServiceSettings
 
 M = TypeVar("M", bound=Message)
 BURST_S = 5.0
+MAX_REJECTED_KEYS = 256  # keys counted apart in ``rejected_by_key``; the rest under OTHER_KEYS
+OTHER_KEYS = "<other keys>"
 
 
 @dataclass(frozen=True)
@@ -255,16 +257,21 @@ class Node:
         """Count and log (once per burst per key and reason) a dropped input."""
         if self.on_reject is not None:
             self.on_reject(key, err)
+        # a peer publishing under ever new keys (hri/** takes any) must not grow the counters, the
+        # burst log state and the status reply without bound
+        counted = key
+        if key not in self.rejected_by_key and len(self.rejected_by_key) >= MAX_REJECTED_KEYS:
+            counted = OTHER_KEYS
         self.rejected[err.reason] += 1
-        self.rejected_by_key[key][err.reason] += 1
+        self.rejected_by_key[counted][err.reason] += 1
         self.last_rejection = f"{key}: {err}"
         now = time.monotonic()
-        burst = self._bursts.get((key, err.reason))
+        burst = self._bursts.get((counted, err.reason))
         if burst is None or now - burst[0] > BURST_S:
             suppressed = int(burst[1]) if burst else 0
             more = f" ({suppressed} more since the last report)" if suppressed else ""
             self.log.warning("rejected on %s: %s%s", key, err, more)
-            self._bursts[(key, err.reason)] = [now, 0]
+            self._bursts[(counted, err.reason)] = [now, 0]
         else:
             burst[1] += 1
 

@@ -169,6 +169,30 @@ def test_the_wall_clock_loop_moves_the_arm_as_the_frames_do_and_takes_late_targe
     by_wall.close()
 
 
+def test_delayed_targets_in_real_time_apply_in_order_and_a_stale_one_is_not_acted_on(
+    library: Library,
+) -> None:
+    """A link that delays targets: each late one applies at once (not refused because the one
+    before it was applied late); one older than the timeout when it comes moves nothing."""
+    arm = UR5Executor(SCENE, library)
+    arm.step(0.0, 2)
+    arm.step(FRAME_S, 11)  # moving towards 11
+    arm.advance(0.2)  # the wall clock runs on: the next targets come 0.1–0.15 s late
+    for k in range(2, 6):
+        arm.step(k * FRAME_S, 11)  # all applied, none refused
+    arm.advance(1.2)  # the wall clock: 1.2 s; the arm held at the stale timeout (0.5 s after 0.2)
+    moved = arm.step(6 * FRAME_S, 11, now_stamp=1.2)  # ~1 s old when it comes: stale
+    assert moved.moving is False
+    joints = moved.joints
+    again = arm.step(7 * FRAME_S, 11, now_stamp=1.25)
+    assert again.joints == joints and not again.events  # still stale: no motion, one hold only
+    fresh = arm.step(1.2, 11, now_stamp=1.26)
+    assert [e.kind for e in fresh.events][:1] == ["resume"]
+    arm.advance(1.5)
+    assert arm.step(1.5, 11).joints != joints  # a fresh target moves it again
+    arm.close()
+
+
 def _own_path_m(segment: object) -> float:
     from services.executor.library import tcp_positions
 

@@ -1,0 +1,1 @@
+"""Small operational tools (not services): the fault-injecting TCP relay."""

@@ -1,0 +1,131 @@
+"""kill -9 each service in turn under supervisord during a real-time replay: supervisord restarts
+it and the pipeline degrades as designed (selector fallback, executor hold, recorder prefix)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from schemas import keys
+from schemas.codec import decode
+from schemas.messages import TrackerFrame
+from services.runtime.recording import read_messages
+from services.stack import free_endpoint
+from tests.conftest import wait_until
+from tests.faults.helpers import FRAME_S, SERVICES, Supervised, Watcher
+
+pytestmark = pytest.mark.faults
+STALE_S = 0.5
+MIN_CLEARANCE_M = 0.05
+
+
+def frames_in(path: Path) -> list[int]:
+    key = keys.TRACKER_FRAME.key("cell0")
+    return [decode(m.payload, TrackerFrame).seq for m in read_messages(path) if m.topic == key]
+
+
+def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
+    endpoint = free_endpoint()
+    sup = Supervised(tmp_path / "run", endpoint, "--pacing realtime --loop")
+    watch: Watcher | None = None
+    kills: dict[str, tuple[float, float]] = {}  # service → (killed at, token up again at)
+    try:
+        wait_until(lambda: sup.pid("router") > 0, 30, "the router running", interval=0.1)
+        watch = Watcher(endpoint)
+        w = watch
+        wait_until(lambda: set(SERVICES) <= w.alive(), 90, "every service's token", interval=0.1)
+        wait_until(
+            lambda: sum(not d.fallback for d in w.decision_msgs()[-40:]) >= 30, 60, "predicted decisions"
+        )
+        time.sleep(1.0)
+        for service in SERVICES:
+            pid = sup.wait_pid(service)
+            killed = time.time()
+            os.kill(pid, signal.SIGKILL)
+            wait_until(lambda: w.token_up_after(service, killed) is not None, 60, f"{service} back")  # noqa: B023
+            back = w.token_up_after(service, killed)
+            assert back is not None and sup.pid(service) not in (0, pid)
+            kills[service] = (killed, back)
+            print(f"\n{service}: killed, token back after {back - killed:.2f} s (new pid {sup.pid(service)})")
+            time.sleep(2.5 if service in ("predictor", "tracker_bridge") else 1.5)
+        # the pipeline runs on after the bridge's restart
+        bridge_back = kills["tracker_bridge"][1]
+        wait_until(lambda: sum(s.at > bridge_back for s in w.states) >= 34, 5, "states after the bridge")
+        first_state = min(s.at for s in w.states if s.at > bridge_back)
+        print(f"tracker_bridge back: first robot state {first_state - bridge_back:.2f} s after its token")
+    finally:
+        if watch is not None:
+            watch.close()
+        sup.stop()
+
+    decisions = watch.decision_msgs()
+    states = watch.state_msgs()
+    events = watch.event_msgs()
+
+    # -- predictor: fallback within a frame, one decision per frame, predictions again after --
+    killed, back = kills["predictor"]
+    after_kill = [d for d in decisions if d.frame_wall > killed and d.frame_wall < kills["selector"][0]]
+    outage = [d for d in after_kill if d.frame_wall < back]
+    late_predictions = sum(1 for d in outage if not d.fallback)
+    reasons = {d.fallback_reason for d in outage if d.fallback}
+    print(
+        f"predictor outage: {len(outage)} frames, {late_predictions} decided on a prediction after the"
+        f" kill, fallback reasons {reasons}"
+    )
+    assert late_predictions <= 1, [(d.frame_seq, d.fallback_reason) for d in outage[:5]]
+    assert all(
+        d.fallback_reason and {"no_predictor", "deadline"} & set(d.fallback_reason.split("; "))
+        for d in outage
+        if d.fallback
+    ), reasons
+    seqs = [d.frame_seq for d in after_kill]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "one decision per frame through the outage"
+    resumed = [d for d in after_kill if d.frame_wall > back + 1.0]
+    assert resumed and sum(not d.fallback for d in resumed) >= 0.9 * len(resumed), "predictions resumed"
+    first_pred = next(d for d in after_kill if d.frame_wall > back and not d.fallback)
+    print(
+        f"predictor back: first decision on a prediction {first_pred.frame_wall - back:.2f} s after its token"
+    )
+
+    # -- selector: the executor holds within the stale timeout (+ a frame), then nothing moves --
+    killed, back = kills["selector"]
+    last_target = max((d for d in decisions if d.pub_wall < killed), key=lambda d: d.pub_wall)
+    hold = next(e for e in events if e.event == "hold" and e.pub_wall > last_target.pub_wall)
+    hold_delay = hold.pub_wall - last_target.pub_wall
+    print(f"selector killed: executor hold {hold_delay * 1e3:.0f} ms after the last target")
+    assert STALE_S - 0.05 <= hold_delay <= STALE_S + FRAME_S + 0.05, hold_delay
+    assert hold.at_stamp is not None and abs(hold.at_stamp - (last_target.stamp + STALE_S)) < 0.02
+    before = max((s for s in states if s.pub_wall < killed), key=lambda s: s.pub_wall)
+    # nothing from the old selector's targets after the hold; the next state answers the new one's
+    assert not [s for s in states if s.pub_wall >= hold.pub_wall and s.frame_wall < killed]
+    resumed_state = min((s for s in states if s.pub_wall > hold.pub_wall), key=lambda s: s.pub_wall)
+    assert before.joints is not None and resumed_state.joints is not None
+    drift = max(abs(a - b) for a, b in zip(before.joints, resumed_state.joints, strict=True))
+    path = (resumed_state.prop_path_m or 0.0) - (before.prop_path_m or 0.0)
+    print(f"after the hold: joints moved at most {drift:.4f} rad, prop {path:.3f} m since the last state")
+    assert any(e.event == "resume" and e.pub_wall > hold.pub_wall for e in events)
+
+    # -- executor: states again after its restart; never closer to the person than the clearance --
+    killed, back = kills["executor"]
+    assert any(s.pub_wall > back for s in states)
+    assert min(s.human_distance_m for s in states) >= MIN_CLEARANCE_M
+
+    # -- recorder: the killed file is readable and prefix-complete; the new one goes on --
+    files = sorted((tmp_path / "run" / "recordings").glob("*.mcap"), key=lambda p: p.stat().st_mtime)
+    assert len(files) == 2, files
+    first, second = frames_in(files[0]), frames_in(files[1])
+    assert first and second
+    assert first == list(range(first[0], first[0] + len(first))), "nothing lost before the last flush"
+    # the second file starts with the bridge still running (its own restart comes after)
+    lost = second[0] - first[-1] - 1
+    killed, back = kills["recorder"]
+    print(
+        f"recorder: first file {len(first)} frames (seq {first[0]}..{first[-1]}), second starts at"
+        f" {second[0]}: {lost} frames not recorded ({lost * FRAME_S:.2f} s: unflushed + restart"
+        f" {back - killed:.2f} s)"
+    )
+    assert 0 <= lost <= (1.0 + (back - killed) + 0.5) / FRAME_S
