@@ -59,7 +59,7 @@ def run_pipeline(
         stack.start("executor", "executor", *connect, *args.executor)
         # a trial is summarised once every stage answered its last frame; the grace (for a dead
         # stage) must outlast any backlog of a loaded machine, or a summary would miss answers
-        grace = ("--trial-grace-s", "120")
+        grace = ("--trial-grace-s", "120", "--flush-s", "1.0")  # chunks of a second: bulk
         stack.start("recorder", "recorder", *connect, "--out-file", str(recording), *grace)
         bridge = stack.start(
             "bridge",

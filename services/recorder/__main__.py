@@ -1,9 +1,10 @@
 """Recorder service: everything on ``hri/**`` into one MCAP per run, a summary per trial.
 
 Payloads are written exactly as received (one channel per key expression, the model's JSON
-Schema as channel schema) and the file is flushed every ``flush_s`` so a killed recorder leaves
-a readable file up to its last chunk. Each trial's end publishes a ``TrialSummary`` with the
-trial's metrics (``metrics.py``) on ``hri/<cell>/recorder/trial``, appends it to
+Schema as channel schema); by default each message is flushed to the OS as it is written
+(``flush_s = 0``), so a killed recorder leaves a readable file with everything it received
+(a bulk replay sets ``flush_s`` to close a chunk only that often). Each trial's end publishes
+a ``TrialSummary`` with the trial's metrics (``metrics.py``) on ``hri/<cell>/recorder/trial``, appends it to
 ``<recording>.trials.jsonl`` beside the MCAP and prints one line; SIGINT/SIGTERM prints the mean
 metrics per strategy and executor mode over the trials seen.
 
@@ -42,7 +43,12 @@ class RecorderSettings(ServiceSettings):
     cell: str = "*"
     out_dir: Path = Path("run/recordings")
     out_file: Path | None = Field(default=None, description="Exact file to write (else a timestamped one).")
-    flush_s: float = Field(default=1.0, gt=0, description="Close a chunk at least this often.")
+    flush_s: float = Field(
+        default=0.0,
+        ge=0,
+        description="Close a chunk at least this often; 0: after every message (a kill -9 loses"
+        " nothing received; bulk replays set 1.0).",
+    )
     trial_grace_s: float = Field(default=2.0, gt=0, description="Wait this long for a trial's last answers.")
     scene: Path = DEFAULT_SCENE
 
@@ -131,6 +137,8 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
             round(received.recv_wall * 1e9),
             round(received.pub_wall * 1e9) if received.pub_wall is not None else None,
         )
+        if settings.flush_s == 0:
+            recording.flush()
         suffix = keys.parse_key(received.key).suffix
         if isinstance(message, TrialInfo):
             core.on_trial(message, received.recv_wall)

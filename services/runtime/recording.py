@@ -82,7 +82,9 @@ class McapRecording:
         self._writer.add_metadata(name, data)
 
     def flush(self) -> None:
+        """Close the current chunk and hand it to the OS: a killed process loses nothing before."""
         self._writer.flush()
+        self._file.flush()
 
     def close(self) -> None:
         if not self._closed:

@@ -77,8 +77,11 @@ def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
         f" kill, fallback reasons {reasons}"
     )
     assert late_predictions <= 1, [(d.frame_seq, d.fallback_reason) for d in outage[:5]]
+    # no predictor (or its deadline); just as its token comes back, the restarted one's window is
+    # still filling ("prediction_not_valid")
     assert all(
-        d.fallback_reason and {"no_predictor", "deadline"} & set(d.fallback_reason.split("; "))
+        d.fallback_reason
+        and {"no_predictor", "deadline", "prediction_not_valid"} & set(d.fallback_reason.split("; "))
         for d in outage
         if d.fallback
     ), reasons
@@ -119,13 +122,14 @@ def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
     assert len(files) == 2, files
     first, second = frames_in(files[0]), frames_in(files[1])
     assert first and second
-    assert first == list(range(first[0], first[0] + len(first))), "nothing lost before the last flush"
+    assert first == list(range(first[0], first[0] + len(first))), "nothing lost it had received"
     # the second file starts with the bridge still running (its own restart comes after)
     lost = second[0] - first[-1] - 1
     killed, back = kills["recorder"]
     print(
         f"recorder: first file {len(first)} frames (seq {first[0]}..{first[-1]}), second starts at"
-        f" {second[0]}: {lost} frames not recorded ({lost * FRAME_S:.2f} s: unflushed + restart"
+        f" {second[0]}: {lost} frames not recorded ({lost * FRAME_S:.2f} s; down for"
         f" {back - killed:.2f} s)"
     )
-    assert 0 <= lost <= (1.0 + (back - killed) + 0.5) / FRAME_S
+    # every message is flushed as it is written: only the frames of its downtime are missing
+    assert 0 <= lost <= ((back - killed) + 0.3) / FRAME_S
