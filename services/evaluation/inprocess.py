@@ -104,7 +104,9 @@ class _Run:
                 **lineage, valid=prediction.valid, mean=prediction.mean, variance=prediction.variance
             )
         )
-        decided = decision_fields(self.strategy, frame, prediction_message, None, chain.scene, chain.params)
+        decided, _ = decision_fields(
+            self.strategy, frame, prediction_message, None, chain.scene, chain.params
+        )
         self.book.add(TargetDecision.model_construct(**lineage, **decided))
         try:
             snap = self.robot.step(frame.stamp, decided["point"])

@@ -78,11 +78,9 @@ def run_pipeline(
             if progress and now > seen:
                 progress(now - seen)
             seen = now
-            crashed = [
-                n
-                for n, p in stack.procs.items()
-                if p.poll() not in (None, 0) or (n != "bridge" and p.poll() == 0)
-            ]
+            # any service that stopped, or the bridge with an error (it exits 0 when done)
+            exits = {n: p.poll() for n, p in stack.procs.items()}
+            crashed = [n for n, code in exits.items() if code is not None and (n != "bridge" or code != 0)]
             if crashed:
                 raise RuntimeError(
                     f"{crashed} stopped during the evaluation:\n{stack.log(crashed[0])[-3000:]}"

@@ -75,9 +75,9 @@ def decision_fields(
     missing: str | None,
     scene: Scene,
     params: Params,
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], tuple[str, ...]]:
     """The ``TargetDecision`` for ``frame`` and its prediction (None: missing, for ``missing``),
-    as fields (the evaluation's in-process chain records the same)."""
+    as fields (the evaluation's in-process chain records the same), and why it is a fallback."""
     usable = prediction is not None and prediction.valid and strategy in NEEDS_PREDICTION
     inputs = Inputs(
         hand=frame.hand,
@@ -87,7 +87,7 @@ def decision_fields(
         gaze_direction=frame.gaze_direction,
     )
     decision, reasons = decide_frame(strategy, inputs, missing, scene, params)
-    return {
+    fields = {
         "strategy": strategy,
         "point": decision.point,
         "kind": decision.kind,
@@ -96,6 +96,7 @@ def decision_fields(
         "fallback": bool(reasons),
         "fallback_reason": "; ".join(reasons) or None,
     }
+    return fields, reasons
 
 
 def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
@@ -115,9 +116,11 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
 
     def publish(ready: Ready[Frame, HandPrediction]) -> None:
         frame, received = ready.frame
-        fields = decision_fields(strategy(frame.cell), frame, ready.prediction, ready.missing, scene, params)
-        node.deadline_misses += "deadline" in (fields["fallback_reason"] or "").split("; ")
-        node.fallbacks += fields["fallback"]
+        fields, reasons = decision_fields(
+            strategy(frame.cell), frame, ready.prediction, ready.missing, scene, params
+        )
+        node.deadline_misses += "deadline" in reasons
+        node.fallbacks += bool(reasons)
         out.answer(frame, received, **fields)
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
