@@ -11,6 +11,8 @@ configuration taken so a motion never flips shoulder, elbow or wrist.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -255,6 +257,11 @@ def urdf(prop_offset: tuple[float, float, float], prop_size_m: float = PROP_SIZE
 
 
 def write_urdf(path: Path, prop_offset: tuple[float, float, float]) -> Path:
+    """Write the URDF atomically: forked workers share one directory and may write the same
+    file while another loads it, and a reader must never see it half written."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(urdf(prop_offset))
+    handle, partial = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
+    with os.fdopen(handle, "w") as out:
+        out.write(urdf(prop_offset))
+    os.replace(partial, path)
     return path

@@ -84,6 +84,7 @@ STALE_S = 0.5
 CUT_S = 1.0
 PHASE_S = 9.0
 SETTLE_S = 1.5
+IN_FLIGHT_S = 0.1  # a frame published this close before the cut may be on the wire when it falls
 AFTER_S = 4.0
 CELL = "cell0"
 # site B's clients: retry every 0.25 s growing to 1 s (Zenoh's default, 1 s doubling to 4 s, makes
@@ -248,8 +249,8 @@ def test_pipeline_across_namespaces_survives_delay_stalls_and_a_cut(link: Link, 
         # what the stalls still hold drains before the cut (else the cut, not the stalls, loses it)
         t = time.time()
         wait_until(lambda: time.time() > t + SETTLE_S, SETTLE_S + 5, "the settling", interval=0.1)
-        phases["settle"] = (t, time.time())
         cut_at = time.time()
+        phases["settle"] = (t, cut_at - IN_FLIGHT_S)
         relay.cut(CUT_S)
         wait_until(lambda: not relay.is_cut, CUT_S + 5, "the link back", interval=0.05)
         link_back = time.time()
@@ -335,7 +336,8 @@ def test_pipeline_across_namespaces_survives_delay_stalls_and_a_cut(link: Link, 
     lost = [s for s, w in frames if s not in decisions and w < phases["back"][1]]
     assert lost, "the cut lost no frame: was the link cut at all?"
     assert lost == list(range(lost[0], lost[-1] + 1)), f"undecided frames not consecutive: {lost}"
-    assert phases["cut"][0] - 0.1 <= frame_wall[lost[0]] and frame_wall[lost[-1]] < phases["cut"][1], (
+    cut_from, cut_to = phases["cut"]
+    assert cut_from - IN_FLIGHT_S <= frame_wall[lost[0]] and frame_wall[lost[-1]] < cut_to, (
         lost, {s: frame_wall[s] - phases["cut"][0] for s in (lost[0], lost[-1])})  # fmt: skip
     print(f"cut: {len(lost)} frames undecided ({lost[0]}..{lost[-1]}, "
           f"{frame_wall[lost[-1]] - frame_wall[lost[0]]:.2f} s)")  # fmt: skip

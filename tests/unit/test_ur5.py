@@ -248,3 +248,29 @@ def test_the_driven_arm_needs_no_pybullet_until_asked(sim: SimUR5) -> None:
     position, _ = driven.link_pose("flange")  # the world follows the arm when asked
     assert np.allclose(position, ur5.forward(driven.q)[:3, 3], atol=1e-6)
     driven.close()
+
+
+def _rewrite_urdf(path: str, rounds: int) -> None:
+    for _ in range(rounds):
+        ur5.write_urdf(Path(path), SCENE.prop_offset)
+
+
+def test_a_urdf_being_rewritten_by_another_process_is_never_read_half_written(tmp_path: Path) -> None:
+    # evaluation workers are forked with one shared URDF directory and write the same file
+    import multiprocessing
+    import xml.etree.ElementTree as ET
+
+    path = tmp_path / "ur5.urdf"
+    ur5.write_urdf(path, SCENE.prop_offset)
+    writer = multiprocessing.get_context("fork").Process(target=_rewrite_urdf, args=(str(path), 3000))
+    writer.start()
+    reads = 0
+    try:
+        while writer.is_alive() or reads == 0:
+            ET.fromstring(path.read_text())  # a truncated or partial file does not parse
+            reads += 1
+    finally:
+        writer.join(30)
+    assert writer.exitcode == 0
+    assert reads > 0
+    assert [p.name for p in tmp_path.iterdir()] == ["ur5.urdf"], "a partial file was left behind"
