@@ -34,19 +34,15 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
     node.status_extra = lambda: {f"faults_{kind}": n for kind, n in core.faults.items()}
     out = CellPublishers(node, keys.PREDICTOR_HAND)
     pending: list[tuple[TrackerFrame, Received]] = []
-    last_seq: dict[str, int] = {}
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
-        previous = last_seq.get(frame.cell)
-        last_seq[frame.cell] = frame.seq
-        if previous is not None and frame.seq < previous:
-            # the node let a seq 0 through after a higher one: the tracker restarted. Its frames
-            # begin a new window even within the same session and trial (else each would be
-            # refused as going back in time until the new stamps passed the old ones).
+        if received.restarted:
+            # the tracker restarted: its frames begin a new window even within the same session
+            # and trial (else each would be refused as going back in time until the new stamps
+            # passed the old ones)
             predict_pending()
             core.reset(frame.cell)
-            node.log.warning("cell %s: frames restarted (seq %d after %d): window reset", frame.cell,
-                             frame.seq, previous)  # fmt: skip
+            node.log.warning("cell %s: frames restarted (seq 0 after a higher one): window reset", frame.cell)
         pending.append((frame, received))
 
     def predict_pending() -> None:

@@ -42,6 +42,7 @@ class Received:
     recv_wall: float
     pub_wall: float | None
     payload: bytes
+    restarted: bool = False  # its publisher started counting again: seq 0 after a higher one
 
 
 @dataclass
@@ -231,6 +232,7 @@ class Node:
                 raise DecodeError(
                     "wrong_cell", f"message for cell {message.cell!r} on {key} (serving {sub.served_cell!r})"
                 )
+            restarted = False
             if sub.check_seq:
                 last = self._last_seq.get(key)
                 # seq 0 after a higher one is a restarted publisher, which starts counting again
@@ -246,7 +248,7 @@ class Node:
         attachment = sample.attachment
         pub_wall = decode_attachment(attachment.to_bytes() if attachment is not None else None)
         try:
-            sub.handler(message, Received(key, message.cell, recv_wall, pub_wall, payload))
+            sub.handler(message, Received(key, message.cell, recv_wall, pub_wall, payload, restarted))
         except Exception as exc:  # a core's bug must not stop the service: count it, log it, go on
             self.log.exception("handler failed on %s seq %s", key, message.seq)
             self.reject(key, DecodeError("handler_error", f"{type(exc).__name__}: {exc}"))

@@ -99,6 +99,7 @@ def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -
         inbox.wait(2, "the stream to go on after bad input")
         raw.put(key, encode(frame(cell, 0)))  # a restarted publisher counts from 0 again
         inbox.wait(3, "a restarted publisher's first frame")
+        assert [(m.seq, r.restarted) for m, r in inbox.items] == [(5, False), (6, False), (0, True)]
         status = b.status()
         assert status.rejected == {
             r: 1
