@@ -46,8 +46,8 @@ class RecorderSettings(ServiceSettings):
     flush_s: float = Field(
         default=0.0,
         ge=0,
-        description="Close a chunk at least this often; 0: after every message (a kill -9 loses"
-        " nothing received; bulk replays set 1.0).",
+        description="Close a chunk at least this often; 0: write each message unchunked and"
+        " flush it (a kill -9 loses nothing received; bulk replays set 1.0 for zstd chunks).",
     )
     trial_grace_s: float = Field(default=2.0, gt=0, description="Wait this long for a trial's last answers.")
     scene: Path = DEFAULT_SCENE
@@ -116,7 +116,8 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     path = settings.out_file or fresh_path(
         settings.out_dir / f"{datetime.now(UTC):%Y%m%dT%H%M%S}-{node.cell.replace('*', 'all')}.mcap"
     )
-    recording = McapRecording(path)
+    # flushed after every message: unchunked, so memory stays flat however long the run
+    recording = McapRecording(path, chunked=settings.flush_s > 0)
     node.log.info("recording to %s", path)
     core = RecorderCore()
     scene = load_scene(settings.scene)

@@ -34,13 +34,21 @@ class RecordedMessage:
 
 
 class McapRecording:
-    """An MCAP file being written; ``flush`` closes the current chunk so a kill loses nothing before it."""
+    """An MCAP file being written; ``flush`` hands everything written to the OS so a kill loses
+    nothing before it.
 
-    def __init__(self, path: Path | str, chunk_size: int = 256 * 1024) -> None:
+    Chunked (zstd, indexed) by default. ``chunked=False`` writes each message as its own record:
+    for a writer that flushes after every message, where a chunk per message would cost a
+    compression call and an in-memory chunk index entry each (the index is only written at the
+    end, so it grows for the whole run: ~6 MB/min at 170 messages/s). Readers read it linearly."""
+
+    def __init__(self, path: Path | str, chunk_size: int = 256 * 1024, chunked: bool = True) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = Writer(
+            self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD, use_chunking=chunked
+        )
         self._writer.start(profile="", library="hapticflow")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -82,7 +90,8 @@ class McapRecording:
         self._writer.add_metadata(name, data)
 
     def flush(self) -> None:
-        """Close the current chunk and hand it to the OS: a killed process loses nothing before."""
+        """Close the current chunk (if chunked) and hand everything to the OS: a killed process
+        loses nothing before."""
         self._writer.flush()
         self._file.flush()
 
