@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -67,24 +69,44 @@ def metrics_text(m: TrialMetrics) -> str:
     )
 
 
-def run_summary(metrics: list[TrialMetrics]) -> str:
-    """Mean metrics per strategy and executor mode (printed at shutdown)."""
-    groups: dict[tuple[str, str], list[TrialMetrics]] = {}
-    for m in metrics:
-        groups.setdefault((m.strategy or "?", m.executor_mode or "?"), []).append(m)
-    lines = [f"{len(metrics)} trials with metrics"]
-    for (strategy, mode), ms in sorted(groups.items()):
+METRIC_NAMES = ("Td", "Tr", "Dr", "SPd", "SPr", "Dh")
 
-        def mean(values: list[float | None]) -> str:
-            known = [v for v in values if v is not None]
-            return f"{sum(known) / len(known):.2f}" if known else "-"
 
-        lines.append(
-            f"  {strategy}/{mode}: {len(ms)} trials, Td {mean([m.Td for m in ms])} "
-            f"Tr {mean([m.Tr for m in ms])} Dr {mean([m.Dr for m in ms])} "
-            f"SPd {mean([m.SPd for m in ms])} SPr {mean([m.SPr for m in ms])} Dh {mean([m.Dh for m in ms])}"
-        )
-    return "\n".join(lines)
+@dataclass
+class _GroupTotals:
+    trials: int = 0
+    sums: Counter[str] = field(default_factory=Counter)
+    counts: Counter[str] = field(default_factory=Counter)  # trials where the metric is defined
+
+
+class RunTotals:
+    """Per strategy and executor mode, each metric's sum over the trials seen (the Ctrl-C
+    summary's means): a few numbers per group however long the run, not every trial's metrics."""
+
+    def __init__(self) -> None:
+        self.trials = 0
+        self._groups: dict[tuple[str, str], _GroupTotals] = {}
+
+    def add(self, m: TrialMetrics) -> None:
+        self.trials += 1
+        group = self._groups.setdefault((m.strategy or "?", m.executor_mode or "?"), _GroupTotals())
+        group.trials += 1
+        for name in METRIC_NAMES:
+            value = getattr(m, name)
+            if value is not None:
+                group.sums[name] += value
+                group.counts[name] += 1
+
+    def summary(self) -> str:
+        """Mean metrics per strategy and executor mode (printed at shutdown)."""
+        lines = [f"{self.trials} trials with metrics"]
+        for (strategy, mode), g in sorted(self._groups.items()):
+            means = " ".join(
+                f"{name} {g.sums[name] / g.counts[name]:.2f}" if g.counts[name] else f"{name} -"
+                for name in METRIC_NAMES
+            )
+            lines.append(f"  {strategy}/{mode}: {g.trials} trials, {means}")
+        return "\n".join(lines)
 
 
 def trial_line(summary: TrialSummary) -> str:
@@ -126,7 +148,7 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     trials_path = path.with_name(path.name + ".trials.jsonl")
     trials_path.parent.mkdir(parents=True, exist_ok=True)
     trials_file = open(trials_path, "a", encoding="utf-8")  # closed at shutdown
-    seen: list[TrialMetrics] = []
+    totals = RunTotals()
     summaries = CellPublishers(node, keys.RECORDER_TRIAL)
     last_flush = [time.monotonic()]
     node.status_extra = lambda: {"recording": str(path), "messages_written": recording.messages}
@@ -166,13 +188,13 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
         trials_file.write(summary.model_dump_json() + "\n")
         trials_file.flush()
         if summary.metrics is not None:
-            seen.append(summary.metrics)
+            totals.add(summary.metrics)
         print(trial_line(summary), flush=True)
 
     def close() -> None:
         trials_file.close()
-        if seen:
-            print(run_summary(seen), flush=True)
+        if totals.trials:
+            print(totals.summary(), flush=True)
 
     def on_idle() -> None:
         now = time.time()

@@ -169,3 +169,23 @@ def test_timeline_has_one_entry_per_change(points: list[int]) -> None:
     assert [d.point for d in m.timeline] == changes
     assert m.SPd == len({p for p in points if p in SAFE})
     assert m.Td is None or m.timeline[-1].point == m.final_point
+
+
+def test_the_run_summary_means_each_metric_over_the_trials_where_it_is_defined() -> None:
+    from schemas.messages import TrialMetrics
+    from services.recorder.__main__ import RunTotals
+
+    def trial(strategy: str, td: float | None, dr: float) -> TrialMetrics:
+        return TrialMetrics(
+            strategy=strategy, executor_mode="complete", final_point=11, final_from="metadata", Td=td,
+            Tr=None, Dr=dr, SPd=1, SPr=0, Dh=0.5, timeline=[], segments=[], min_clearance_m=0.3, fallbacks={},
+        )  # fmt: skip
+
+    totals = RunTotals()
+    for m in (trial("STD", 6.0, 1.0), trial("STD", None, 2.0), trial("STA", 4.0, 0.5)):
+        totals.add(m)
+    assert totals.summary().splitlines() == [
+        "3 trials with metrics",
+        "  STA/complete: 1 trials, Td 4.00 Tr - Dr 0.50 SPd 1.00 SPr 0.00 Dh 0.50",
+        "  STD/complete: 2 trials, Td 6.00 Tr - Dr 1.50 SPd 1.00 SPr 0.00 Dh 0.50",
+    ]
