@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -75,8 +74,9 @@ METRIC_NAMES = ("Td", "Tr", "Dr", "SPd", "SPr", "Dh")
 @dataclass
 class _GroupTotals:
     trials: int = 0
-    sums: Counter[str] = field(default_factory=Counter)
-    counts: Counter[str] = field(default_factory=Counter)  # trials where the metric is defined
+    sums: dict[str, float] = field(default_factory=lambda: dict.fromkeys(METRIC_NAMES, 0.0))
+    # the trials each metric is defined in (Td, Tr and Dh are None in a trial that never got there)
+    counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(METRIC_NAMES, 0))
 
 
 class RunTotals:

@@ -40,7 +40,7 @@ class McapRecording:
     Chunked (zstd, indexed) by default. ``chunked=False`` writes each message as its own record:
     for a writer that flushes after every message, where a chunk per message would cost a
     compression call and an in-memory chunk index entry each (the index is only written at the
-    end, so it grows for the whole run: ~6 MB/min at 170 messages/s). Readers read it linearly."""
+    end, so it grew for the whole run: 4.6 MB/min at 34 Hz in a 10-min soak). Readers read it linearly."""
 
     def __init__(self, path: Path | str, chunk_size: int = 256 * 1024, chunked: bool = True) -> None:
         self.path = Path(path)
