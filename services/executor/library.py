@@ -23,6 +23,8 @@ import hashlib
 import itertools
 import json
 import math
+import os
+import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -433,9 +435,11 @@ def _save(library: Library, path: Path) -> None:
         arrays[f"config_{point}"] = q
     meta = {"unsafe": [[a, b, why] for (a, b), why in library.unsafe.items()], "segments": segments}
     arrays["meta"] = np.array(json.dumps(meta))
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, allow_pickle=False, **arrays)
-    tmp.replace(path)
+    # a name of its own: processes building the same library at once must not share a partial file
+    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".partial.npz")
+    with os.fdopen(handle, "wb") as out:
+        np.savez(out, allow_pickle=False, **arrays)
+    os.replace(tmp, path)
 
 
 def _load(path: Path) -> Library:

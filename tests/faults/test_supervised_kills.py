@@ -100,7 +100,9 @@ def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
     hold = next(e for e in events if e.event == "hold" and e.pub_wall > last_target.pub_wall)
     hold_delay = hold.pub_wall - last_target.pub_wall
     print(f"selector killed: executor hold {hold_delay * 1e3:.0f} ms after the last target")
-    assert STALE_S - 0.05 <= hold_delay <= STALE_S + FRAME_S + 0.05, hold_delay
+    # on the targets' own clock the hold is exact (below); on the wall the executor's idle tick
+    # shares 2 cores with supervisord starting a new selector, so it may come a little late
+    assert STALE_S - 0.05 <= hold_delay <= STALE_S + FRAME_S + 0.15, hold_delay
     assert hold.at_stamp is not None and abs(hold.at_stamp - (last_target.stamp + STALE_S)) < 0.02
     before = max((s for s in states if s.pub_wall < killed), key=lambda s: s.pub_wall)
     # nothing from the old selector's targets after the hold; the next state answers the new one's

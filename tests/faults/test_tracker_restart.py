@@ -36,6 +36,8 @@ def test_a_restarted_tracker_is_followed_at_once(tmp_path: Path, endpoint: str) 
             wait_until(lambda: len(w.states) >= 68, 30, "2 s of robot states")  # well into trial 0
             procs.procs["bridge"].send_signal(signal.SIGKILL)
             procs.procs["bridge"].wait(10)
+            # the answers to the old run's last frames, still in flight at the kill, come in first
+            wait_until(lambda: time.time() - w.states[-1].at > 0.3, 10, "the old run's states drained")
             killed = time.time()
             n_before = len(w.states)
             start_bridge(procs, "bridge2", endpoint, session)

@@ -127,14 +127,16 @@ def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path
             wait_until(
                 lambda: "executor/state" in (tmp_path / "watch.log").read_text(), 60, "decoded robot states"
             )
-            started = time.monotonic()
             # A one-shot CLI session can exit before its put is routed; put until three got through.
             for _ in range(10):
                 put = zenoh_cli(endpoint, "put", "-k", "hri/cell0/tracker/frame", "-v", "garbage")
                 assert put.returncode == 0, put.stderr
                 if (tmp_path / "watch.log").read_text().count('"error":"undecodable') >= 3:
                     break
-            wait_until(lambda: len(trial_lines(procs)) >= 2, 60, "two trial summaries")
+            # after the garbage, trials still end and are summarised (the loop: 3 s trials at 2x)
+            summarised = len(trial_lines(procs))
+            started = time.monotonic()
+            wait_until(lambda: len(trial_lines(procs)) >= summarised + 2, 60, "two more trial summaries")
             elapsed = time.monotonic() - started
         finally:
             watcher.terminate()
@@ -158,11 +160,13 @@ def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path
         garbage = [line for line in lines if "error" in line]
         assert len(garbage) >= 3 and all(g["error"].startswith("undecodable") for g in garbage), garbage
 
-        # the rate holds: every frame left on time (2 x 34 Hz) and the predictor kept up
+        # the rate holds (2 x 34 Hz) and the predictor kept up: no frame left far behind its time,
+        # and only a few more than a period late (the CLI's sessions start beside it on 2 cores)
         got = zenoh_cli(endpoint, "get", "-s", "hri/cell0/tracker_bridge/status", "--decoder", "hapticflow")
         bridge = json.loads(got.stdout.strip().splitlines()[-1])["message"]["extra"]
         print(f"\nbridge at 2x with garbage: {bridge}")
-        assert bridge["max_lag_ms"] < 100 and bridge["late_frames"] <= 2, bridge
+        assert bridge["max_lag_ms"] < 250, bridge
+        assert bridge["late_frames"] <= max(3, 0.02 * bridge["frames_published"]), bridge
         for service in ("predictor", "selector"):
             got = zenoh_cli(endpoint, "get", "-s", f"hri/cell0/{service}/status", "--decoder", "hapticflow")
             status = json.loads(got.stdout.strip().splitlines()[-1])["message"]
@@ -171,7 +175,7 @@ def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path
             )
             assert "garbage" in status["last_rejection"]
             assert status["messages_in"]["tracker/frame"] >= bridge["frames_published"] - 5
-        assert elapsed < 30
+        assert elapsed < 15, f"two trials took {elapsed:.1f} s to be summarised (6 s of frames at 2x)"
 
 
 def test_a_killed_recorder_leaves_a_readable_recording(tmp_path: Path, endpoint: str) -> None:

@@ -87,6 +87,12 @@ def test_selector_falls_back_within_a_frame_of_the_predictor_going_and_resumes(
         player = Player(endpoint, cell)
         try:
             wait_until(lambda: (player.node.poll(0.05), bool(player.predictor_events))[1], 60, "predictor up")
+            selector_token = keys.liveliness(cell, "selector")
+
+            def selector_up() -> bool:
+                return any(r.ok for r in player.node.session.liveliness().get(selector_token, timeout=1))
+
+            wait_until(selector_up, 60, "the selector's token", interval=0.1)
             player.play(3.0)
             procs.procs["predictor"].send_signal(signal.SIGKILL)
             killed_at = len(player.sent)

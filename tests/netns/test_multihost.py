@@ -252,13 +252,14 @@ def test_pipeline_across_namespaces_survives_delay_stalls_and_a_cut(link: Link, 
         cut_at = time.time()
         phases["settle"] = (t, cut_at - IN_FLIGHT_S)
         relay.cut(CUT_S)
+        cut_done = time.time()  # the connections are closed (frames before may still be decided)
         wait_until(lambda: not relay.is_cut, CUT_S + 5, "the link back", interval=0.05)
         link_back = time.time()
         # reconnection: decisions for frames published after the link came back, same processes
         wait_until(lambda: decisions_after(recording, link_back) > 0, 30, "decisions after the cut", 0.1)
         _, messages = recorded(recording)
         resumed = min(
-            m.frame_wall for m in messages if isinstance(m, TargetDecision) and m.frame_wall > cut_at
+            m.frame_wall for m in messages if isinstance(m, TargetDecision) and m.frame_wall > cut_done
         )
         phases["cut"] = (cut_at, resumed)
         t = time.time()
@@ -279,8 +280,10 @@ def test_pipeline_across_namespaces_survives_delay_stalls_and_a_cut(link: Link, 
 
         running = {name: proc.poll() is None for name, proc in sites.procs.items()}
         assert all(running.values()), f"a process stopped: {running}"
+        # a decision recorded for a frame after the last phase: the phase's own are in (in order)
+        end = phases["after"][1]
+        wait_until(lambda: decisions_after(recording, end) > 0, 10, "the last phase's decisions", 0.1)
         sites.stop("tracker_bridge")
-        time.sleep(1.0)  # the last frames' answers reach the recorder
         assert sites.stop("recorder") == 0, sites.log("recorder")[-3000:]
     finally:
         sites.stop_all()
@@ -346,14 +349,14 @@ def test_pipeline_across_namespaces_survives_delay_stalls_and_a_cut(link: Link, 
     states = sorted(
         (m for m in messages if isinstance(m, RobotState) and m.cell == CELL), key=lambda m: m.seq
     )
-    holds = [e for e in events if e.event == "hold"]
+    hold_events = [e for e in events if e.event == "hold"]
     gaps = 0
     late_resumes: list[int] = []
     for before, after in pairwise(states):
         if after.recv_wall - before.recv_wall <= STALE_S + 0.05:
             continue
         gaps += 1
-        held = [e for e in holds if before.pub_wall <= e.pub_wall <= after.pub_wall]
+        held = [e for e in hold_events if before.pub_wall <= e.pub_wall <= after.pub_wall]
         assert held, f"no hold between targets {before.frame_seq} and {after.frame_seq}"
         assert held[0].at_stamp is not None and held[0].at_stamp <= before.stamp + STALE_S + 0.02, held[0]
         assert after.joint_velocities is not None and not any(after.joint_velocities), (
@@ -373,7 +376,7 @@ def test_pipeline_across_namespaces_survives_delay_stalls_and_a_cut(link: Link, 
               f"arm at rest; {kind}")  # fmt: skip
     assert gaps >= 1, "the cut should have held the robot"
     late = [m for m in states if m.recv_wall - m.frame_wall > STALE_S]
-    print(f"{len(holds)} holds, {gaps} gaps > {STALE_S} s; resumed on a late target after "
+    print(f"{len(hold_events)} holds, {gaps} gaps > {STALE_S} s; resumed on a late target after "
           f"{late_resumes}; {len(late)} states answer targets whose frame was > {STALE_S} s old "
           f"({sum(m.moving for m in late)} of them moving); "
           f"test {time.monotonic() - started:.1f} s")  # fmt: skip

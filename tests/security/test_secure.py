@@ -201,7 +201,13 @@ def test_only_the_selector_identity_can_command_the_executor(stack: SecureStack)
             return len(watch.on(keys.EXECUTOR_STATE.key(genuine_cell)))
 
         wait_until(lambda: genuine_states() >= 3, 30, "robot states for the selector's targets", interval=0.1)
-        time.sleep(0.5)
+
+        def genuine_targets_in() -> int:
+            status = executor_status(observer, forged_cell).messages_in
+            return status.get("selector/target", 0) - before.messages_in.get("selector/target", 0)
+
+        wait_until(lambda: genuine_targets_in() >= seq, 10, "the executor to count every target sent")
+        wait_until(lambda: len(watch.on(keys.SELECTOR_TARGET.key(genuine_cell))) >= seq, 10, "the targets")
         after = executor_status(observer, forged_cell)
         assert watch.on(keys.SELECTOR_TARGET.key(forged_cell)) == []  # dropped at the router
         assert watch.on(keys.EXECUTOR_STATE.key(forged_cell)) == []
@@ -276,9 +282,23 @@ def test_a_short_session_replays_end_to_end_through_the_secure_profile(
                 30,
                 "the recorder's trial summaries",
             )
-            wait_until(
-                lambda: "executor/state" in (tmp_path / "watch.log").read_text(), 10, "the CLI's lines"
-            )
+
+            def trial_lines() -> list[str]:
+                log = stack.procs.log("recorder").splitlines()
+                return [line for line in log if "] " in line and " trial " in line]
+
+            wait_until(lambda: len(trial_lines()) == 2, 10, "the recorder's live line per trial")
+
+            def cli_saw_states() -> bool:
+                return "executor/state" in (tmp_path / "watch.log").read_text()
+
+            if not cli_saw_states():  # the CLI (Python, TLS) subscribed after the replay: once more
+                stack.start(
+                    "bridge2", "tracker_bridge", "--connect", stack.endpoint, "--pacing", "acked",
+                    "--sessions", str(session),
+                )  # fmt: skip
+                assert stack.procs.procs["bridge2"].wait(60) == 0, stack.procs.log("bridge2")
+            wait_until(cli_saw_states, 10, "the CLI's lines")
     finally:
         watcher.terminate()
         watcher.wait(10)
@@ -287,7 +307,3 @@ def test_a_short_session_replays_end_to_end_through_the_secure_profile(
         json.loads(line) for line in (tmp_path / "watch.log").read_text().splitlines() if line.startswith("{")
     ]
     assert any(line["key"] == "hri/cell0/executor/state" and "message" in line for line in lines)
-    trial_lines = [
-        line for line in stack.procs.log("recorder").splitlines() if "] " in line and " trial " in line
-    ]
-    assert len(trial_lines) == 2, stack.procs.log("recorder")
