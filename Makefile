@@ -59,7 +59,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check schemas services tests
 
 typecheck: $(STAMP)
-	$(BIN)/mypy schemas services
+	$(BIN)/mypy schemas services tests
 
 schemas: $(STAMP)
 	$(BIN)/hapticflow schemas export schemas/jsonschema

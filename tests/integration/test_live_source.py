@@ -73,5 +73,6 @@ def test_live_udp_samples_become_frames_and_bad_ones_are_counted(tmp_path: Path,
             assert [f.stamp for f in frames] == [0.0, 0.03, 0.06]
             assert frames[1].gaze_direction == (1.0, 0.0, 0.0) and frames[0].session == "live"
             [reply] = list(session.get(keys.status_key("live1", "tracker_bridge"), timeout=5))
+            assert reply.ok is not None
             status = decode(reply.ok.payload.to_bytes(), ServiceStatus)
             assert status.rejected == {"undecodable": 1, "out_of_order": 1}

@@ -98,9 +98,12 @@ def test_selector_falls_back_within_a_frame_of_the_predictor_going_and_resumes(
             killed_at = len(player.sent)
             player.play(2.0)
             start_predictor(procs, "predictor2", endpoint, cell)
-            wait_until(
-                lambda: (player.play(FRAME_S), len(player.predictor_events) >= 3)[1], 60, "a predictor back"
-            )
+
+            def predictor_back() -> bool:
+                player.play(FRAME_S)
+                return len(player.predictor_events) >= 3
+
+            wait_until(predictor_back, 60, "a predictor back")
             back_at = len(player.sent)
             player.play(2.0)
             player.settle()

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import msgpack
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from pydantic import BaseModel
 
 from schemas.codec import DecodeError, decode, encode, encoding_for
 from schemas.messages import (
@@ -27,8 +29,8 @@ from schemas.messages import (
 
 pytestmark = pytest.mark.unit
 
-HEADER = dict(cell="cell0", seq=3, stamp=1.25, frame_seq=3)
-WALLS = dict(frame_wall=1000.0, recv_wall=1000.001, pub_wall=1000.002)
+HEADER: dict[str, Any] = dict(cell="cell0", seq=3, stamp=1.25, frame_seq=3)
+WALLS: dict[str, Any] = dict(frame_wall=1000.0, recv_wall=1000.001, pub_wall=1000.002)
 EXAMPLES = [
     TrackerFrame(
         **HEADER,
@@ -93,10 +95,10 @@ def test_every_model_has_an_example() -> None:
 
 
 @pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)
-def test_round_trip(message: object) -> None:
-    payload = encode(message)  # type: ignore[arg-type]
-    assert decode(payload, type(message)) == message  # type: ignore[arg-type]
-    assert encode(decode(payload, type(message))) == payload  # type: ignore[arg-type] - deterministic bytes
+def test_round_trip(message: BaseModel) -> None:
+    payload = encode(message)
+    assert decode(payload, type(message)) == message
+    assert encode(decode(payload, type(message))) == payload  # deterministic bytes
 
 
 def test_encoding_names_schema_and_version() -> None:

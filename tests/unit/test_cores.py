@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -116,7 +117,7 @@ def test_kinematic_executor_does_not_move_over_a_stale_gap() -> None:
     assert [e.kind for e in snap.events][:1] == ["hold"]
 
 
-def _info(phase: str, frame_seq: int, trial: int = 0) -> TrialInfo:
+def _info(phase: Literal["start", "end"], frame_seq: int, trial: int = 0) -> TrialInfo:
     return TrialInfo(
         cell="c",
         seq=0,
@@ -124,7 +125,7 @@ def _info(phase: str, frame_seq: int, trial: int = 0) -> TrialInfo:
         frame_seq=frame_seq,
         phase=phase,
         session="s",
-        trial=trial,  # type: ignore[arg-type]
+        trial=trial,
         frames=3 if phase == "end" else 0,
     )
 

@@ -13,7 +13,13 @@ from services.evaluation.runs import build_plan, cell_name, service_args
 from services.runtime.cells import for_cell
 from services.selector.__main__ import SelectorSettings
 from services.tracker_bridge.plan import PlanRun, ReplayPlan, interleave
-from services.tracker_bridge.sessions import FRAME_PERIOD_S, SESSIONS_DIR, load_session, trial_events
+from services.tracker_bridge.sessions import (
+    FRAME_PERIOD_S,
+    SESSIONS_DIR,
+    SessionFile,
+    load_session,
+    trial_events,
+)
 
 pytestmark = pytest.mark.unit
 
@@ -21,11 +27,11 @@ SESSION = SESSIONS_DIR / "synthetic" / "synthetic-p01.mcap"
 
 
 @pytest.fixture(scope="module")
-def session():  # type: ignore[no-untyped-def]
+def session() -> SessionFile:
     return load_session(SESSION)
 
 
-def test_settle_tail_holds_the_last_frame(session) -> None:  # type: ignore[no-untyped-def]
+def test_settle_tail_holds_the_last_frame(session: SessionFile) -> None:
     plain = trial_events(session, 2)
     held = trial_events(session, 2, settle_s=1.0)
     frames = [e.message for e in held if isinstance(e.message, TrackerFrame)]
@@ -43,7 +49,7 @@ def test_settle_tail_holds_the_last_frame(session) -> None:  # type: ignore[no-u
         trial_events(session, 99)
 
 
-def test_interleave_runs_lanes_side_by_side(session) -> None:  # type: ignore[no-untyped-def]
+def test_interleave_runs_lanes_side_by_side(session: SessionFile) -> None:
     runs = [PlanRun(cell=f"c{i}", session=SESSION, trial=i) for i in range(3)]
     plan = ReplayPlan(settle_s=0.0, lanes=2, runs=runs)
     order = [cell for cell, _ in interleave(plan, {SESSION: session})]
@@ -58,13 +64,13 @@ def test_interleave_runs_lanes_side_by_side(session) -> None:  # type: ignore[no
     assert all(seqs == list(range(len(seqs))) for seqs in by_cell.values())  # each cell from seq 0
 
 
-def test_plan_cells_must_be_distinct(session) -> None:  # type: ignore[no-untyped-def]
+def test_plan_cells_must_be_distinct(session: SessionFile) -> None:
     runs = [PlanRun(cell="same", session=SESSION, trial=0), PlanRun(cell="same", session=SESSION, trial=1)]
     with pytest.raises(ValueError, match="repeated: \\['same'\\]"):
         list(interleave(ReplayPlan(runs=runs), {SESSION: session}))
 
 
-def test_build_plan_and_per_cell_settings(session) -> None:  # type: ignore[no-untyped-def]
+def test_build_plan_and_per_cell_settings(session: SessionFile) -> None:
     plan = build_plan([session], ["STA", "STD"], ["complete", "preempt"])
     assert len(plan.runs) == len(session.trials) * 4
     assert plan.runs[0].cell == cell_name("STA", "complete", 0, 0) == "sta-complete-s0-t0"
@@ -96,13 +102,13 @@ def test_tables_bold_the_best_and_mark_missing() -> None:
         _trial("STB", 1, Tr=None),
     ]
     spec = next(t for t in TABLES if t.number == 7)
-    rows = table_rows(trials, spec, "complete")  # type: ignore[arg-type]
+    rows = table_rows(trials, spec, "complete")
     assert rows[0] == ["ST", "trials", "Td", "Tr", "Dr"]
     sta, stb = rows[1], rows[2]
     assert sta[3] == "11.00 (1.41)"
     assert stb[3] == "**9.00 (0.00) †1**"
     assert sta[2] == "1.00 (0.00)"  # a tie: nobody bold
-    (robot_time, *_rest) = improvements(trials, "complete")  # type: ignore[arg-type]
+    (robot_time, *_rest) = improvements(trials, "complete")
     assert robot_time["measured"] == pytest.approx(9.0 / 10.0 - 1)  # paired trials only
     assert robot_time["trials"] == 1
 
@@ -119,7 +125,7 @@ def test_parse_sweep() -> None:
         parse_sweep(["speed=1"])
 
 
-def test_plan_file_round_trip(tmp_path: Path, session) -> None:  # type: ignore[no-untyped-def]
+def test_plan_file_round_trip(tmp_path: Path, session: SessionFile) -> None:
     from services.evaluation.runs import write_plan
 
     plan = build_plan([session], ["STA"], ["complete"])
@@ -127,7 +133,7 @@ def test_plan_file_round_trip(tmp_path: Path, session) -> None:  # type: ignore[
     assert ReplayPlan.model_validate_json(path.read_text()) == plan
 
 
-def _csv_session(path: Path, session) -> Path:  # type: ignore[no-untyped-def]
+def _csv_session(path: Path, session: SessionFile) -> Path:
     """One reach of a bundled session as a tracker CSV without from/to columns."""
     frames = [f for f in session.frames if f.trial == 5]
     lines = ["t,hand_x,hand_y,hand_z"]
@@ -136,7 +142,7 @@ def _csv_session(path: Path, session) -> Path:  # type: ignore[no-untyped-def]
     return path
 
 
-def test_a_csv_session_without_metadata_and_a_sweep_in_process(tmp_path: Path, session) -> None:  # type: ignore[no-untyped-def]
+def test_a_csv_session_without_metadata_and_a_sweep_in_process(tmp_path: Path, session: SessionFile) -> None:
     from services.evaluation.command import run_eval, run_sweep
 
     csv_path = _csv_session(tmp_path / "reach.csv", session)

@@ -71,7 +71,7 @@ def test_scene_rejects_duplicate_ids() -> None:
         Scene.model_validate(data)
 
 
-def test_exported_json_schemas_are_current(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_exported_json_schemas_are_current(tmp_path: Path) -> None:
     from schemas.export import export_json_schemas
 
     committed = Path(__file__).resolve().parents[2] / "schemas" / "jsonschema"

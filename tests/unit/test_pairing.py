@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.selector.pairing import Pairing
+from services.selector.pairing import Pairing, Ready
 
 pytestmark = pytest.mark.unit
 
@@ -85,8 +87,9 @@ def test_a_restarted_source_counting_from_zero_again_is_paired_afresh() -> None:
     )
 )
 def test_every_frame_leaves_once_in_order_with_its_own_prediction(events: list[tuple[str, float]]) -> None:
-    pairing = alive_pairing(0.02)
-    now, next_frame, next_prediction, out = 0.0, 0, 0, []
+    pairing = cast("Pairing[int, int]", alive_pairing(0.02))  # frames and predictions are ints here
+    now, next_frame, next_prediction = 0.0, 0, 0
+    out: list[Ready[int, int]] = []
     for kind, dt in events:
         now += dt
         if kind == "frame":

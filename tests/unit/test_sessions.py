@@ -143,6 +143,7 @@ def test_motion_model_is_human() -> None:
             t = np.array([s.t for s in trial.samples])
             x = np.array([s.hand for s in trial.samples])
             speed = np.linalg.norm(np.diff(x, axis=0), axis=1) / np.diff(t)
+            assert trial.from_point is not None and trial.to_point is not None  # synthetic: both known
             a, b = SCENE.point(trial.from_point).position, SCENE.point(trial.to_point).position
             assert 0.3 < speed.max() < 2.5
             assert math.dist(x[0], a) < 0.01 and math.dist(x[-1], b) < 0.02

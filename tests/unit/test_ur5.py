@@ -4,7 +4,9 @@ the ur_rtde-shaped simulation's limits."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pytest
@@ -21,9 +23,9 @@ RNG = np.random.default_rng(3)
 
 
 @pytest.fixture(scope="module")
-def sim() -> SimUR5:
+def sim() -> Iterator[SimUR5]:
     robot = SimUR5(SCENE)
-    yield robot  # type: ignore[misc]
+    yield robot
     robot.close()
 
 
@@ -177,7 +179,8 @@ def test_the_pairwise_self_collision_check_is_the_whole_body_query(sim: SimUR5) 
 
 def test_position_only_forward_kinematics_is_the_dh_chain() -> None:
     q = RNG.uniform(-2 * math.pi, 2 * math.pi, (400, 6))
-    for point in (tuple(SCENE.prop_offset), (0.03, -0.02, 0.1)):
+    prop_offset = cast("tuple[float, float, float]", tuple(SCENE.prop_offset))  # a Vec3: 3 floats
+    for point in (prop_offset, (0.03, -0.02, 0.1)):
         expected = (ur5.forward_many(q) @ np.array([*point, 1.0]))[:, :3]
         assert np.allclose(ur5.point_positions(q, point), expected, atol=1e-12)
         assert np.allclose([ur5.point_position(row, point) for row in q[:50]], expected[:50], atol=1e-12)

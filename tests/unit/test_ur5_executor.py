@@ -22,7 +22,7 @@ def play(
     executor: UR5Executor, targets: list[tuple[float, int]], until: float
 ) -> list[tuple[float, str, int | None, int | None]]:
     """Frames every 1/34 s; the target at each frame is the latest detection (STA-like input)."""
-    events = []
+    events: list[tuple[float, str, int | None, int | None]] = []
     k, current = 0, targets[0][1]
     pending = list(targets)
     while k * FRAME_S <= until:
@@ -54,6 +54,7 @@ def test_the_motion_depends_on_the_stamps_not_on_how_often_they_come(library: Li
         snap = every.step(k * FRAME_S, 2 if k == 0 else 11)
         if k % 3 == 0 or k in (1, 59):  # fewer frames, the same target changes at the same stamps
             other = sparse.step(k * FRAME_S, 2 if k == 0 else 11)
+    assert snap.joints is not None and other.joints is not None
     assert np.allclose(snap.joints, other.joints, atol=1e-12)
     every.close()
     sparse.close()
@@ -71,6 +72,7 @@ def test_a_stale_target_stops_the_robot_within_the_timeout(library: Library) -> 
     kinds = [e.kind for e in snap.events]
     assert kinds[:2] == ["hold", "resume"]
     # it stopped at the timeout, decelerating from there (stopJ at 2 rad/s²: at most v²/2a further)
+    assert stale.joint_velocities is not None
     braking = np.abs(stale.joint_velocities).max() ** 2 / (2 * 2.0)
     moved = np.abs(np.array(snap.joints) - np.array(stale.joints)).max()
     assert moved <= braking * 1.01 + 1e-9
@@ -89,6 +91,7 @@ def test_a_protective_stop_keeps_the_robot_out_of_the_clearance(library: Library
     snaps = [executor.step(FRAME_S * k, 2) for k in range(2, 20)]
     kinds = [e.kind for s in [snap, *snaps] for e in s.events]
     assert "protective_stop" in kinds
+    assert snaps[-1].joint_velocities is not None
     assert not snaps[-1].moving and np.allclose(snaps[-1].joint_velocities, 0.0)
     assert PERIOD_S == pytest.approx(0.008)
     executor.close()
@@ -98,7 +101,7 @@ def test_preempt_reaches_a_changed_target_sooner_than_complete(library: Library)
     detections = [(0.0, 2), (0.1, 11), (1.0, 3)]  # heading for 11, the person turns to 3
     arrival = {}
     for mode in ("complete", "preempt"):
-        executor = UR5Executor(SCENE, library, mode=mode)  # type: ignore[arg-type]
+        executor = UR5Executor(SCENE, library, mode=mode)
         events = play(executor, detections, 20.0)
         arrival[mode] = next(t for t, kind, _, b in events if kind == "arrived" and b == 3)
         starts = [(a, b) for _, kind, a, b in events if kind == "segment_start"]
@@ -159,6 +162,7 @@ def test_the_wall_clock_loop_moves_the_arm_as_the_frames_do_and_takes_late_targe
                 by_wall.advance(now)
                 servo_calls += 1
         a, b = by_frames.step(stamp, 11), by_wall.step(stamp, 11)
+    assert a.joints is not None and b.joints is not None
     assert np.allclose(a.joints, b.joints, atol=1e-12) and servo_calls > 100
     by_wall.advance(40 * FRAME_S + 0.01)  # the wall clock ran past the next frame's stamp
     late = by_wall.step(40 * FRAME_S, 11)  # ... whose target still applies, now

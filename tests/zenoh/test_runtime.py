@@ -41,11 +41,20 @@ def frame(cell: str, seq: int, **changes: object) -> TrackerFrame:
     return base.model_copy(update=changes)
 
 
+def matching(publisher: zenoh.Publisher) -> bool:
+    # the stub types ``matching_status`` as bool; at runtime it is a zenoh.MatchingStatus
+    return publisher.matching_status.matching  # type: ignore[attr-defined]
+
+
 class Inbox:
     def __init__(self, n: Node) -> None:
         self.node = n
         self.items: list[tuple[TrackerFrame, Received]] = []
-        n.subscribe(keys.TRACKER_FRAME, lambda m, r: self.items.append((m, r)))
+
+        def keep(m: TrackerFrame, r: Received) -> None:
+            self.items.append((m, r))
+
+        n.subscribe(keys.TRACKER_FRAME, keep)
 
     def wait(self, count: int, what: str = "messages") -> None:
         wait_until(lambda: (self.node.poll(0.01), len(self.items) >= count)[1], 10, what)
@@ -60,7 +69,7 @@ def test_two_sessions_exchange_typed_messages(router: str, cell: str) -> None:
     with node("pub", cell, router) as a, node("sub", cell, router) as b:
         inbox = Inbox(b)
         pub = a.publisher(keys.TRACKER_FRAME)
-        wait_until(lambda: pub._pub.matching_status.matching, 5, "a matching subscriber")
+        wait_until(lambda: matching(pub._pub), 5, "a matching subscriber")
         sent = [frame(cell, k) for k in range(5)]
         for f in sent:
             pub.put(f)
@@ -76,7 +85,7 @@ def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -
     with node("sub", cell, router) as b, open_session("client", [router]) as raw:
         inbox = Inbox(b)
         key = keys.TRACKER_FRAME.key(cell)
-        wait_until(lambda: raw.declare_publisher(key).matching_status.matching, 5, "subscriber")
+        wait_until(lambda: matching(raw.declare_publisher(key)), 5, "subscriber")
         good = frame(cell, 5).model_dump()
         nan = {**good, "hand": [math.nan, 0.0, 0.0]}
         raw.put(key, b"garbage")
@@ -129,10 +138,12 @@ def test_status_config_and_liveliness_are_served(router: str, cell: str) -> None
             n.announce()
             wait_until(lambda: alive == [f"PUT hri/{cell}/alive/predictor"], 5, "liveliness token")
             [reply] = list(observer.get(keys.status_key(cell, "predictor"), timeout=5))
+            assert reply.ok is not None
             status = decode(reply.ok.payload.to_bytes(), ServiceStatus)
             assert status.service == "predictor" and status.cell == cell and status.uptime_s >= 0
             assert str(reply.ok.encoding) == "application/msgpack;ServiceStatus/1"
             [reply] = list(observer.get(keys.config_key(cell, "predictor"), timeout=5))
+            assert reply.ok is not None
             config = decode(reply.ok.payload.to_bytes(), ServiceConfig)
             assert config.settings["cell"] == cell and config.settings["connect"] == [router]
         wait_until(
@@ -157,7 +168,7 @@ def test_encoding_is_attached_to_published_samples(router: str, cell: str) -> No
         got: list[zenoh.Sample] = []
         observer.declare_subscriber(keys.TRACKER_FRAME.key(cell), got.append)
         pub = a.publisher(keys.TRACKER_FRAME)
-        wait_until(lambda: pub._pub.matching_status.matching, 5, "subscriber")
+        wait_until(lambda: matching(pub._pub), 5, "subscriber")
         pub.put(frame(cell, 0))
         wait_until(lambda: len(got) == 1, 5, "sample")
         assert str(got[0].encoding) == "application/msgpack;TrackerFrame/1"
@@ -169,7 +180,7 @@ def test_each_profile_connects_through_the_router(router: str, cell: str, profil
     with Node("pub", settings) as a, node("sub", cell, router) as b:
         inbox = Inbox(b)
         pub = a.publisher(keys.TRACKER_FRAME)
-        wait_until(lambda: pub._pub.matching_status.matching, 5, "a matching subscriber")
+        wait_until(lambda: matching(pub._pub), 5, "a matching subscriber")
         pub.put(frame(cell, 0))
         inbox.wait(1)
 
@@ -185,7 +196,7 @@ def test_a_failing_handler_is_counted_and_the_service_goes_on(router: str, cell:
 
         b.subscribe(keys.TRACKER_FRAME, handler)
         pub = a.publisher(keys.TRACKER_FRAME)
-        wait_until(lambda: pub._pub.matching_status.matching, 5, "a matching subscriber")
+        wait_until(lambda: matching(pub._pub), 5, "a matching subscriber")
         for k in range(3):
             pub.put(frame(cell, k))
         wait_until(lambda: (b.poll(0.01), len(seen) == 2)[1], 10, "frames after the failure")
