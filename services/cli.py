@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
 import json
+import signal
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
@@ -35,6 +37,9 @@ def serve(
     """Run one service; the remaining flags go to its settings (try `serve predictor --help`)."""
     if service not in SERVICES:
         raise typer.BadParameter(f"unknown service {service!r}; known: {', '.join(SERVICES)}")
+    # `kill -USR1 <pid>` prints every thread's stack to the log, even with the main thread stuck
+    # in native code: how a service that will not stop is diagnosed before it is killed
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     module = importlib.import_module(f"services.{service}.__main__")
     module.main(list(ctx.args))
 

@@ -58,16 +58,25 @@ class Stack:
         return (self.log_dir / f"{name}.log").read_text(errors="replace")
 
     def stop(self, name: str, timeout: float = 10.0) -> int:
-        """SIGTERM and wait; a process that does not stop in time is killed and reported."""
+        """SIGTERM and wait; a process that does not stop in time has its threads' stacks written
+        to its log (SIGUSR1, see ``services.cli``), is killed, and reported with that log's end."""
         proc = self.procs[name]
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
         try:
             return proc.wait(timeout)
         except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGUSR1)
+            try:
+                proc.wait(1.0)  # a stack dump takes milliseconds; it does not stop the process
+            except subprocess.TimeoutExpired:
+                pass
             proc.kill()
             proc.wait()
-            raise RuntimeError(f"{name} did not stop within {timeout} s of SIGTERM") from None
+            tail = self.log(name)[-6000:]
+            raise RuntimeError(
+                f"{name} did not stop within {timeout} s of SIGTERM; its log ends:\n{tail}"
+            ) from None
 
     def stop_all(self) -> None:
         for name in reversed(list(self.procs)):
