@@ -23,8 +23,6 @@ import hashlib
 import itertools
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -33,6 +31,7 @@ import numpy as np
 
 from schemas.scene import Scene
 from services.executor import ur5
+from services.executor.files import write_atomically
 from services.executor.robot import (
     CONTROL_HZ,
     ClearanceBound,
@@ -425,7 +424,6 @@ def load_or_build(scene: Scene, cache_dir: Path, limits: Limits = Limits()) -> L
 
 
 def _save(library: Library, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, np.ndarray] = {}
     segments = []
     for (a, b), seg in library.segments.items():
@@ -435,11 +433,8 @@ def _save(library: Library, path: Path) -> None:
         arrays[f"config_{point}"] = q
     meta = {"unsafe": [[a, b, why] for (a, b), why in library.unsafe.items()], "segments": segments}
     arrays["meta"] = np.array(json.dumps(meta))
-    # a name of its own: processes building the same library at once must not share a partial file
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".partial.npz")
-    with os.fdopen(handle, "wb") as out:
-        np.savez(out, allow_pickle=False, **arrays)
-    os.replace(tmp, path)
+    # processes building the same library at once must not share a partial file
+    write_atomically(path, lambda out: np.savez(out, allow_pickle=False, **arrays))
 
 
 def _load(path: Path) -> Library:

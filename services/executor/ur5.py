@@ -11,11 +11,11 @@ configuration taken so a motion never flips shoulder, elbow or wrist.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from services.executor.files import write_atomically
 
 D = (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823)
 A = (0.0, -0.425, -0.39225, 0.0, 0.0, 0.0)
@@ -257,11 +257,7 @@ def urdf(prop_offset: tuple[float, float, float], prop_size_m: float = PROP_SIZE
 
 
 def write_urdf(path: Path, prop_offset: tuple[float, float, float]) -> Path:
-    """Write the URDF atomically: forked workers share one directory and may write the same
-    file while another loads it, and a reader must never see it half written."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, partial = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
-    with os.fdopen(handle, "w") as out:
-        out.write(urdf(prop_offset))
-    os.replace(partial, path)
-    return path
+    """Written atomically: forked evaluation workers share one directory and may write the same
+    file while another loads it."""
+    text = urdf(prop_offset).encode()
+    return write_atomically(path, lambda out: out.write(text))

@@ -201,7 +201,7 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
         for cell in list(core.closing):
             for book in core.due(cell, now, settings.trial_grace_s, PER_FRAME):
                 publish(book)
-        if time.monotonic() - last_flush[0] >= settings.flush_s:
+        if settings.flush_s > 0 and time.monotonic() - last_flush[0] >= settings.flush_s:  # 0: per message
             recording.flush()
             last_flush[0] = time.monotonic()
 
