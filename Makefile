@@ -23,15 +23,28 @@ endif
 HF_BRIDGE_ARGS ?= --pacing realtime --loop
 export HF_ENDPOINT HF_BRIDGE_ARGS
 
-.PHONY: install library certs up test test-unit eval lint typecheck schemas sessions clean
+.PHONY: install lock library certs up test test-unit eval bench readme lint typecheck schemas sessions clean
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+# Every machine installs the same set: requirements.lock pins every package (build backend included)
+# with its hashes, and nothing outside it is installed (--no-deps). `make lock` regenerates it.
+$(STAMP): pyproject.toml requirements.lock
+	@$(PY) -c 'import sys; v = sys.version_info[:2]; sys.exit(None if v == (3, 11) else f"hapticflow needs Python 3.11 (requirements.lock is locked for it), found {v[0]}.{v[1]}: set PY=")'
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
 	touch $(STAMP)
+
+# Resolves pyproject.toml (its [dev] extra and its build backend) into requirements.lock with uv,
+# run from a throwaway venv so that uv itself is never a dependency of the project.
+UV_VERSION := 0.13.15
+lock:
+	test -x run/uv/bin/uv || { $(PY) -m venv run/uv && run/uv/bin/python -m pip install --quiet uv==$(UV_VERSION); }
+	$(PY) -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["build-system"]["requires"]))' \
+	  | run/uv/bin/uv pip compile pyproject.toml - --extra dev --generate-hashes --python-version 3.11 \
+	      --python-platform x86_64-manylinux_2_28 --custom-compile-command 'make lock' --quiet -o requirements.lock
 
 library: $(STAMP)
 	$(BIN)/hapticflow library
@@ -51,6 +64,42 @@ test: library
 
 eval: library
 	$(BIN)/hapticflow eval --out results/eval --json results/eval/trials.json
+
+# Every figure the README quotes: each command writes its JSON (with the command, the commit and
+# the machine under "provenance") into results/bench/, then the README's tables are regenerated
+# from those files. About 35 min here; run on an otherwise idle machine. The not-bundled reach
+# recordings come from $(SHARED_DATA) (../shared/data beside the checkout).
+SHARED_DATA ?= ../shared/data
+BENCH := results/bench
+REACH := run/reach
+PREDICT_ARGS := --model cgp --model egp --model egp-converged --model cv --model none
+bench: library
+	@mkdir -p $(BENCH) $(REACH)
+	$(BIN)/hapticflow library --json $(BENCH)/library.json
+	$(BIN)/hapticflow timeline sessions/real/kinesis-cc25.mcap --trial 0 --strategy STA --strategy STB \
+	  --json $(BENCH)/timeline-2-11.json
+	$(BIN)/hapticflow bench gp --json $(BENCH)/gp.json
+	$(BIN)/hapticflow predict-eval sessions/real/kinesis-cc25.mcap sessions/synthetic/synthetic-p01.mcap \
+	  $(PREDICT_ARGS) --json $(BENCH)/predict-bundled.json
+	$(BIN)/hapticflow sessions check-reach $(SHARED_DATA)/reach/kinesis/rtgData_bad.txt --format kinesis \
+	  --rate 85 --limit 0 --csv-out $(REACH)/rtgData_bad.csv
+	$(BIN)/hapticflow predict-eval $(REACH)/rtgData_bad.csv $(PREDICT_ARGS) --json $(BENCH)/predict-kinesis-bad.json
+	for t in Task1/Human1/trial1 Task1/Human2/trial1 Task3/Human2/trial2; do \
+	  $(BIN)/hapticflow sessions check-reach $(SHARED_DATA)/reach/human_assembly/$$t.txt --format assembly \
+	    --limit 0 --csv-out $(REACH)/assembly-$$(echo $$t | tr / -).csv || exit 1; done
+	$(BIN)/hapticflow predict-eval $(REACH)/assembly-*.csv $(PREDICT_ARGS) --json $(BENCH)/predict-assembly.json
+	$(BIN)/hapticflow bench cells --json $(BENCH)/cells.json
+	$(BIN)/hapticflow bench cells --stamps regular --json $(BENCH)/cells-regular.json
+	$(BIN)/hapticflow bench replay --pacing acked --json $(BENCH)/replay-acked.json
+	$(BIN)/hapticflow bench replay --pacing acked --inflight 4 --json $(BENCH)/replay-acked-inflight4.json
+	$(BIN)/hapticflow bench replay --pacing realtime --json $(BENCH)/replay-realtime.json
+	$(BIN)/hapticflow bench latency --seconds 600 --json $(BENCH)/latency-10min.json
+	$(BIN)/hapticflow bench soak --minutes 10 --json $(BENCH)/soak-10min.json
+	$(BIN)/hapticflow report readme
+
+# The README's generated tables from results/ (`--check` fails where the README differs).
+readme: $(STAMP)
+	$(BIN)/hapticflow report readme
 
 test-unit: $(STAMP)
 	$(BIN)/python -m pytest -m unit

@@ -5,17 +5,22 @@ from __future__ import annotations
 import math
 from itertools import pairwise
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
+from schemas.codec import decode, encode
+from schemas.keys import parse_key
 from schemas.messages import TrackerFrame, TrialInfo
 from schemas.scene import load_scene
+from services.runtime.recording import McapRecording, read_messages, read_metadata
 from services.tracker_bridge.bundle import generate_bundle
-from services.tracker_bridge.core import Pacer, Replay
+from services.tracker_bridge.core import Pacer, Replay, SessionEvent
 from services.tracker_bridge.importer import read_assembly, read_kinesis, read_tracker_csv
 from services.tracker_bridge.sessions import SESSIONS_DIR, bundled_sessions, load_session, write_session
 from services.tracker_bridge.synthetic import TRAJECTORIES, reach_duration, synth_sessions
+from tests.approx import first_difference, text_difference
 from tests.conftest import SHARED_DATA
 
 pytestmark = pytest.mark.unit
@@ -34,10 +39,47 @@ def test_bundle_has_the_seven_trajectories_for_every_participant() -> None:
         assert all(b.stamp > a.stamp for a, b in pairwise(frames))
 
 
+def _decoded(path: Path) -> list[tuple[str, float, dict[str, Any]]]:
+    """Each message of an MCAP as (topic, log time in s, decoded fields), in file order."""
+    out = []
+    for m in read_messages(path):
+        model = parse_key(m.topic).model
+        assert model is not None, f"{path}: unknown topic {m.topic}"
+        out.append((m.topic, m.log_time_ns * 1e-9, decode(m.payload, model).model_dump(mode="json")))
+    return out
+
+
 def test_generator_reproduces_the_bundled_files(tmp_path: Path) -> None:
-    for path in generate_bundle(tmp_path):
+    """Regenerated values equal the bundled ones to 1e-9 (bytes differ between CPUs, see tests/approx)."""
+    written = generate_bundle(tmp_path)
+    bundled_files = bundled_sessions("synthetic/*.mcap") + bundled_sessions("real/*.mcap")
+    assert {p.relative_to(tmp_path) for p in written} >= {p.relative_to(SESSIONS_DIR) for p in bundled_files}
+    for path in written:
         bundled = SESSIONS_DIR / path.relative_to(tmp_path)
-        assert path.read_bytes() == bundled.read_bytes(), f"{bundled} differs from a regeneration"
+        if path.suffix == ".mcap":
+            assert read_metadata(path) == read_metadata(bundled), bundled
+            found = first_difference(_decoded(path), _decoded(bundled))
+        else:
+            found = text_difference(path.read_text(), bundled.read_text())
+        assert found is None, f"{bundled} differs from a regeneration at {found}"
+
+
+def test_regeneration_check_sees_a_changed_value(tmp_path: Path) -> None:
+    """The tolerance of the check above is far below any change a generator could make."""
+    bundled = bundled_sessions("synthetic/*.mcap")[0]
+    session = load_session(bundled)
+    frames = session.frames
+    frame = frames[len(frames) // 2]
+    moved = frame.model_copy(update={"hand": (frame.hand[0] + 1e-6, *frame.hand[1:])})
+    events = [SessionEvent(moved, encode(moved)) if e.message is frame else e for e in session.events]
+    rewritten = tmp_path / "moved.mcap"
+    recording = McapRecording(rewritten)
+    for event, m in zip(events, read_messages(bundled), strict=True):
+        recording.write(m.topic, event.payload, m.log_time_ns)
+    recording.close()
+    found = first_difference(_decoded(rewritten), _decoded(bundled))
+    assert found is not None and ".hand[0]" in found, found
+    assert first_difference(_decoded(bundled), _decoded(bundled)) is None
 
 
 def test_replay_first_pass_is_the_stored_bytes_and_loops_stay_monotonic() -> None:
