@@ -93,7 +93,10 @@ def default_session() -> Path:
 
 
 def write_json(result: dict[str, Any], path: Path | None) -> str:
-    text = json.dumps(result, indent=2)
+    """The figures as JSON, with the command, commit and machine that made them under ``provenance``."""
+    from services.provenance import provenance
+
+    text = json.dumps({**result, "provenance": provenance()}, indent=2)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text + "\n")

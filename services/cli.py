@@ -24,6 +24,8 @@ app.add_typer(schemas_app, name="schemas")
 bench_app = typer.Typer(help="Benchmarks: print and save figures.", no_args_is_help=True)
 app.add_typer(sessions_app, name="sessions")
 app.add_typer(bench_app, name="bench")
+report_app = typer.Typer(help="Reports generated from results/.", no_args_is_help=True)
+app.add_typer(report_app, name="report")
 
 SERVICES = ("router", "tracker_bridge", "predictor", "selector", "executor", "recorder")
 
@@ -297,12 +299,17 @@ def eval_cmd(
 def library_cmd(
     scene: Annotated[Path | None, typer.Option(help="Scene TOML (default: the bundled cockpit).")] = None,
     cache: Annotated[Path | None, typer.Option(help="Cache folder (default: run/cache).")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
 ) -> None:
     """Build (or load from the cache) the executor's trajectory library and summarise it."""
     from schemas.scene import DEFAULT_SCENE, load_scene
-    from services.executor.library import DEFAULT_CACHE, load_or_build, summary
+    from services.bench import write_json
+    from services.executor.library import DEFAULT_CACHE, load_or_build, summary, summary_figures
 
-    typer.echo(summary(load_or_build(load_scene(scene or DEFAULT_SCENE), cache or DEFAULT_CACHE)))
+    library = load_or_build(load_scene(scene or DEFAULT_SCENE), cache or DEFAULT_CACHE)
+    typer.echo(summary(library))
+    if json_out is not None:
+        write_json(summary_figures(library), json_out)
 
 
 @app.command("snapshot")
@@ -385,6 +392,31 @@ def status(
                 typer.echo(json.dumps(decode_to_dict(str(reply.ok.key_expr), reply.ok.payload.to_bytes())))
             elif reply.err is not None:
                 typer.echo(f"error reply: {reply.err.payload.to_bytes()!r}", err=True)
+
+
+@report_app.command("readme")
+def report_readme(
+    check: Annotated[
+        bool, typer.Option("--check", help="Rewrite nothing; fail where the README differs from its files.")
+    ] = False,
+    readme: Annotated[Path | None, typer.Option(help="The README (default: the repository's).")] = None,
+) -> None:
+    """Regenerate the README's tables and figures from results/bench/*.json and results/eval/."""
+    from services.provenance import REPO
+    from services.tools.readme import blocks, differing, render
+
+    path = readme or REPO / "README.md"
+    text = path.read_text()
+    if check:
+        stale = differing(text)
+        if stale:
+            typer.echo(f"{path}: stale generated blocks {stale}: run `hapticflow report readme`", err=True)
+            raise typer.Exit(1)
+        typer.echo(f"{path}: {len(blocks(text))} generated blocks agree with their files")
+        return
+    fresh = render(text)
+    path.write_text(fresh)
+    typer.echo(f"{path}: rewrote {len(blocks(fresh))} generated blocks")
 
 
 def main() -> None:

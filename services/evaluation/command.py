@@ -24,6 +24,7 @@ from services.evaluation.inprocess import RunResult, ServiceArgs, evaluate
 from services.evaluation.pipeline import run_pipeline
 from services.evaluation.report import write_report
 from services.evaluation.runs import SETTLE_S, build_plan, service_args
+from services.provenance import provenance
 from services.tracker_bridge.plan import ReplayPlan
 from services.tracker_bridge.sessions import SessionFile, bundled_sessions, load_any_session
 
@@ -140,6 +141,7 @@ def run_eval(
     make_figures: bool = True,
     settle_s: float | None = None,
 ) -> dict[str, Any]:
+    run_started = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
     sessions = load_sessions(session_paths, out / "sessions")
     plan = build_plan(sessions, strategies, modes, SETTLE_S if settle_s is None else settle_s)
@@ -184,6 +186,18 @@ def run_eval(
     ]
     report = write_report(records, out, modes, notes)
     made = figures(sessions, records, modes, args, out, plan.settle_s) if make_figures and records else []
+    timings["total_s"] = time.monotonic() - run_started
+    run_summary = {
+        "sessions": [s.path.stem for s in sessions],
+        "strategies": list(strategies),
+        "modes": list(modes),
+        "runs": len(plan.runs),
+        "processes_run": pipeline_metrics is not None,
+        "agree": len(plan.runs) - len(differ) if pipeline_metrics is not None else None,
+        "timings_s": timings,
+        "provenance": provenance(),
+    }
+    (out / "run.json").write_text(json.dumps(run_summary, indent=2) + "\n")
     result = {"report": str(report), "figures": [str(p) for p in made], "trials": records,
               "agree": not differ, "differences": differ, "timings": timings}  # fmt: skip
     if json_out is not None:

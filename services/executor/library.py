@@ -26,6 +26,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -449,21 +450,45 @@ def _load(path: Path) -> Library:
     return Library(segments, unsafe, configurations)
 
 
-def summary(
-    library: Library, pairs: tuple[tuple[int, int], ...] = ((2, 12), (12, 11), (2, 24), (24, 11))
-) -> str:
+PAPER_EXAMPLE_PAIRS = ((2, 12), (12, 11), (2, 24), (24, 11))  # the segments of the paper's §VI-A
+
+
+def summary_figures(
+    library: Library, pairs: tuple[tuple[int, int], ...] = PAPER_EXAMPLE_PAIRS
+) -> dict[str, Any]:
+    """The library's figures: counts, durations, clearance, and the named segments."""
     durations = np.array([seg.duration_s for seg in library.segments.values()])
+    return {
+        "segments": len(library.segments),
+        "unsafe": {f"{a}->{b}": why for (a, b), why in sorted(library.unsafe.items())},
+        "duration_median_s": float(np.median(durations)),
+        "duration_max_s": float(durations.max()),
+        "min_clearance_m": min(seg.min_clearance_m for seg in library.segments.values()),
+        "pairs": [
+            {
+                "from": a,
+                "to": b,
+                "duration_s": library.segments[(a, b)].duration_s,
+                "speed_limit_m_s": library.segments[(a, b)].speed_limit_m_s,
+                "min_clearance_m": library.segments[(a, b)].min_clearance_m,
+            }
+            for a, b in pairs
+            if (a, b) in library.segments
+        ],
+    }
+
+
+def summary(library: Library, pairs: tuple[tuple[int, int], ...] = PAPER_EXAMPLE_PAIRS) -> str:
+    f = summary_figures(library, pairs)
     lines = [
-        f"{len(library.segments)} segments, {len(library.unsafe)} unsafe; duration median"
-        f" {np.median(durations):.2f} s, max {durations.max():.2f} s; smallest clearance"
-        f" {min(seg.min_clearance_m for seg in library.segments.values()):.3f} m"
+        f"{f['segments']} segments, {len(f['unsafe'])} unsafe; duration median"
+        f" {f['duration_median_s']:.2f} s, max {f['duration_max_s']:.2f} s; smallest clearance"
+        f" {f['min_clearance_m']:.3f} m"
     ]
-    lines += [f"unsafe {a}→{b}: {why}" for (a, b), why in sorted(library.unsafe.items())]
-    for a, b in pairs:
-        if (a, b) in library.segments:
-            seg = library.segments[(a, b)]
-            lines.append(
-                f"{a}→{b}: {seg.duration_s:.2f} s at ≤ {seg.speed_limit_m_s} m/s,"
-                f" clearance {seg.min_clearance_m:.3f} m"
-            )
+    lines += [f"unsafe {pair}: {why}" for pair, why in f["unsafe"].items()]
+    lines += [
+        f"{p['from']}→{p['to']}: {p['duration_s']:.2f} s at ≤ {p['speed_limit_m_s']} m/s,"
+        f" clearance {p['min_clearance_m']:.3f} m"
+        for p in f["pairs"]
+    ]
     return "\n".join(lines)

@@ -1,0 +1,461 @@
+"""``hapticflow report readme``: the README's figures, regenerated from the files that hold them.
+
+A generated block of the README sits between two markers::
+
+    <!-- generated: NAME (from FILES; `hapticflow report readme` rewrites it) -->
+    ...
+    <!-- end generated: NAME -->
+
+Each NAME has one renderer here, which reads its JSON (``results/bench/*.json``, written by the
+commands of ``make bench``) or CSV (``results/eval/``, written by ``make eval``) and returns the
+Markdown. Each block ends with the command, the machine and the commit its figures came from, so
+a reader can re-run it. ``--check`` rewrites nothing and fails where the README differs, so a
+figure cannot drift from its file.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from services.evaluation.report import TABLES, improvements, markdown, table_rows
+from services.provenance import REPO
+
+BENCH = Path("results/bench")
+EVAL = Path("results/eval")
+BLOCK = re.compile(
+    r"(?P<open><!-- generated: (?P<name>[\w-]+) [^\n]*-->\n)(?P<body>.*?)"
+    r"(?P<close><!-- end generated: (?P=name) -->)",
+    re.DOTALL,
+)
+
+
+@dataclass(frozen=True)
+class Source:
+    """The files one block is made from, read relative to the repository."""
+
+    root: Path
+
+    def json(self, name: str) -> dict[str, Any]:
+        data: dict[str, Any] = json.loads((self.root / BENCH / name).read_text())
+        return data
+
+    def trials(self) -> list[dict[str, Any]]:
+        """``results/eval/trials.csv`` with its numbers as numbers and empty cells as None."""
+        ints = {"trial", "from_point", "to_point"}
+        text = (self.root / EVAL / "trials.csv").read_text()
+        rows = []
+        for row in csv.DictReader(text.splitlines()):
+            rows.append(
+                {
+                    k: (None if v == "" else int(v) if k in ints else v if k in _TEXT else float(v))
+                    for k, v in row.items()
+                }
+            )
+        return rows
+
+    def eval_run(self) -> dict[str, Any]:
+        data: dict[str, Any] = json.loads((self.root / EVAL / "run.json").read_text())
+        return data
+
+
+_TEXT = {"session", "strategy", "executor_mode"}
+
+
+def made_by(*results: dict[str, Any]) -> str:
+    """The closing line of a block: each command, and the machine and commit it ran on."""
+    provs = [r["provenance"] for r in results]
+    commands = ", ".join(f"`{p['command']}`" for p in provs)
+    first = provs[0]
+    m = first["machine"]
+    commits = sorted({p["commit"] for p in provs})
+    days = sorted({p["date"][:10] for p in provs})
+    return (
+        f"<sub>From {commands}: {m['cpu']}, {m['cores']} cores, {m['memory_gib']} GiB, Python "
+        f"{m['python']}, commit {', '.join(commits)}, {', '.join(days)}.</sub>"
+    )
+
+
+def _ms(value: float) -> str:
+    """Milliseconds to three significant figures (0.37, 8.75, 21.4, 101)."""
+    if value >= 100:
+        return f"{value:.0f}"
+    if value >= 10:
+        return f"{value:.1f}"
+    return f"{value:.2f}"
+
+
+def _bold_min(cells: list[str], values: list[float]) -> list[str]:
+    best = min(values)
+    return [
+        f"**{c}**" if math.isclose(v, best, rel_tol=1e-12) else c for c, v in zip(cells, values, strict=True)
+    ]
+
+
+# --- Prediction --------------------------------------------------------------------------------
+
+
+def table1(src: Source) -> str:
+    """The paper's Table 1: time per update per model and window, and the log-likelihoods."""
+    r = src.json("gp.json")
+    models, paper = r["models"], r["paper_ms"]
+    timed = [m for m in ("basic", "holrd", "egp", "cgp", "sklearn") if m in models]
+    head = [f"{'**egp**' if m == 'egp' else m} ms (p99)" for m in timed]
+    rows = [
+        [
+            "window (s)",
+            *head,
+            "egp LL (gap)",
+            "cgp LL (gap)",
+            "basic/holrd/sklearn LL",
+            "paper ms basic / holrd / EGP",
+        ]
+    ]
+    for i, w in enumerate(r["window_s"]):
+        cells = []
+        for m in timed:
+            cell = f"{_ms(models[m]['median_ms'][i])} ({_ms(models[m]['p99_ms'][i])})"
+            cells.append(f"**{cell.split(' ')[0]}** {cell.split(' ', 1)[1]}" if m == "egp" else cell)
+        exact = sorted(
+            {f"{models[m]['loglik'][i]:.1f}" for m in ("basic", "holrd", "sklearn") if m in models}
+        )
+        rows.append(
+            [
+                str(w),
+                *cells,
+                f"{models['egp']['loglik'][i]:.1f} ({models['egp']['loglik_gap'][i]:.3f})",
+                f"{models['cgp']['loglik'][i]:.1f} ({models['cgp']['loglik_gap'][i]:.3f})",
+                " / ".join(exact),
+                f"{paper['basic'][i]} / {paper['holrd'][i]} / {paper['egp'][i]}",
+            ]
+        )
+    i = r["window_s"].index(2.0)
+    egp = models["egp"]
+    holrd_slower = all(
+        h > b for h, b in zip(models["holrd"]["median_ms"], models["basic"]["median_ms"], strict=True)
+    )
+    text = [
+        markdown(rows),
+        "",
+        f"At 2.0 s one EGP update (six GPs refit, mean and variance) is {_ms(egp['median_ms'][i])} ms median "
+        f"(p99 {_ms(egp['p99_ms'][i])} ms): {egp['speedup_vs_sklearn'][i]:.0f}× faster than scikit-learn in "
+        f"the same run and {paper['egp'][i] / egp['median_ms'][i]:.1f}× faster than the paper's C++ "
+        f"({paper['egp'][i]} ms), {egp['loglik_gap'][i]:.3f} nats from the converged optimum."
+        + (
+            " george's HODLR is *slower* than dense Cholesky at every window here (n ≤ 102: its per-call "
+            "overhead dominates), unlike the paper's C++."
+            if holrd_slower
+            else ""
+        ),
+        "",
+        made_by(r),
+    ]
+    return "\n".join(text)
+
+
+PREDICT_SETS = (
+    ("predict-bundled.json", "bundled real kinesis + synthetic p01"),
+    ("predict-kinesis-bad.json", "kinesis `rtgData_bad` (60 real reaches at 85 Hz, not bundled)"),
+    ("predict-assembly.json", "human_assembly (3 recordings, not bundled)"),
+)
+PREDICT_MODELS = ("cgp", "egp", "egp-converged", "cv", "none")
+
+
+def table2(src: Source) -> str:
+    """The paper's Table 2: RMSE and MAPE at the horizon per data set and model, and what was scored."""
+    rows = [
+        ["data", *(m if m != "none" else "none (hold)" for m in PREDICT_MODELS), "paper EGP / Holrd (15 %)"]
+    ]
+    counts = [
+        [
+            "data",
+            "frames",
+            "scored (cgp)",
+            "left out: prediction not valid",
+            "left out: target past the trial's end",
+        ]
+    ]
+    made = []
+    for number, (name, label) in enumerate(PREDICT_SETS):
+        r = src.json(name)
+        made.append(r)
+        by_model = {x["model"]: x for x in r["results"] if math.isclose(x["horizon_frac"], 0.15)}
+        present = [by_model[m] for m in PREDICT_MODELS]
+        rmse = [f"{x['rmse_m']:.4f} ({x['rmse_moving_m']:.3f})" for x in present]
+        mape = [f"{x['mape_pct']:.2f}" if x["mape_pct"] < 10 else f"{x['mape_pct']:.1f}" for x in present]
+        paper = ("0.009 / 0.010", "3.80 / 4.92") if number == 0 else ("", "")
+        rows.append([f"{label}, RMSE (moving)", *_bold_min(rmse, [x["rmse_m"] for x in present]), paper[0]])
+        rows.append(["same, MAPE %", *_bold_min(mape, [x["mape_pct"] for x in present]), paper[1]])
+        not_valid = sorted({x["not_valid"] for x in present})
+        cgp = by_model["cgp"]
+        counts.append(
+            [
+                label.split(" (")[0],
+                str(cgp["frames"]),
+                str(cgp["n"]),
+                f"{cgp['not_valid']} (cgp); {min(not_valid)}–{max(not_valid)} over the models"
+                if len(not_valid) > 1
+                else str(cgp["not_valid"]),
+                str(cgp["past_end"]),
+            ]
+        )
+    text = [
+        markdown(rows),
+        "",
+        "Only valid predictions are scored (a model says its prediction is not valid while its window "
+        "warms up after a trial starts, and for a tracker fault), and only those whose target time lies "
+        "within the trial:",
+        "",
+        markdown(counts),
+        "",
+        made_by(*made),
+    ]
+    return "\n".join(text)
+
+
+def cells(src: Source) -> str:
+    """How many cells one predictor process serves at 34 Hz."""
+    r, regular = src.json("cells.json"), src.json("cells-regular.json")
+    steps = {int(s["cells"]): s for s in r["steps"]}
+    best = r["max_cells"]
+    passed = sorted(n for n, s in steps.items() if s["passed"])
+    below = [n for n in passed if n < best]
+    failed = sorted(n for n, s in steps.items() if not s["passed"])
+    parts = [f"**{best} cells** (p50 {_ms(steps[best]['p50_ms'])} ms, p99 {_ms(steps[best]['p99_ms'])} ms"]
+    if below:
+        parts.append(f"; {below[-1]} cells p99 {_ms(steps[below[-1]]['p99_ms'])} ms")
+    if failed:
+        f = steps[failed[0]]
+        why = (
+            "p99" if f["answered"] == f["frames"] else f"{f['frames'] - f['answered']} frames unanswered, p99"
+        )
+        parts.append(f"; {failed[0]} cells fail with {why} {_ms(f['p99_ms'])} ms")
+    reg_steps = {int(s["cells"]): s for s in regular["steps"]}
+    reg = reg_steps.get(regular["max_cells"])
+    parts.append(
+        f"); with regular stamps {regular['max_cells']}"
+        + (f" (p99 {_ms(reg['p99_ms'])} ms)" if reg else "")
+        + "."
+    )
+    cpu = [f"{s['predictor_cpu_pct']:.0f} % of one core at {n} cells" for n, s in sorted(steps.items())
+           if s.get("predictor_cpu_pct") is not None and n in (best, best // 2)]  # fmt: skip
+    text = [
+        "Here: "
+        + "".join(parts)
+        + (f" The predictor process's CPU (from `/proc`): {', '.join(cpu)}." if cpu else ""),
+        f"Each step runs {r['seconds_per_step']:g} s; its p50 and p99 leave out the first 15 % of the step's "
+        "answers (new cells warm up), and a step passes only if every frame is answered.",
+        "",
+        made_by(r, regular),
+    ]
+    return "\n".join(text)
+
+
+# --- Robot -------------------------------------------------------------------------------------
+
+PAPER_SEGMENTS = {(2, 12): "≈ 3.2 s (6.31 → 9.51 s)", (12, 11): "3.49 s (9.51 → 13.00 s)",
+                  (2, 24): "2.79 s (6.12 → 8.91 s)", (24, 11): "2.46 s (8.91 → 11.37 s)"}  # fmt: skip
+
+
+def library(src: Source) -> str:
+    """The trajectory library's counts and the segments of the paper's §VI-A example."""
+    r = src.json("library.json")
+    rows = [["segment", "ours", "paper"]]
+    for p in r["pairs"]:
+        pair = (p["from"], p["to"])
+        rows.append(
+            [
+                f"{pair[0]}→{pair[1]}",
+                f"{p['duration_s']:.2f} s (≤ {p['speed_limit_m_s']} m/s)",
+                PAPER_SEGMENTS.get(pair, ""),
+            ]
+        )
+    text = [
+        f"Here: {r['segments']} segments, {len(r['unsafe'])} unsafe, median {r['duration_median_s']:.2f} s, "
+        f"smallest clearance {r['min_clearance_m']:.3f} m. Segments of the paper's §VI-A example:",
+        "",
+        markdown(rows),
+        "",
+        made_by(r),
+    ]
+    return "\n".join(text)
+
+
+# --- Selection ---------------------------------------------------------------------------------
+
+PAPER_TIMELINE = {
+    "paper STA (§VI-A.2)": "2, 12 at 6.3, 6 at 6.4, 8 at 6.84, 9 at 7.22, 10 at 7.43, 11 at 7.63",
+    "paper STB": '2, 12 at 6.17, 6 at 6.22, 8 at 6.67, 9 at 7.09, 10 at 7.22, 11 at "12.8"',
+}
+
+
+def timeline(src: Source) -> str:
+    """When STA and STB change their point along the real 2→11 reach, against the paper's."""
+    r = src.json("timeline-2-11.json")
+    rows = [["", "detections (s since the trial's first frame)"]]
+    for name, changes in r["strategies"].items():
+        rows.append(
+            [
+                name,
+                ", ".join(
+                    str(c["point"]) if c["t_s"] == 0 else f"{c['point']} at {c['t_s']:.2f}" for c in changes
+                ),
+            ]
+        )
+    rows += [[k, v] for k, v in PAPER_TIMELINE.items()]
+    return "\n".join([markdown(rows), "", made_by(r)])
+
+
+# --- Evaluation --------------------------------------------------------------------------------
+
+
+def eval_headline(src: Source) -> str:
+    """Tables 7–10 (all trials, complete mode) with the paper's, and the relative improvements."""
+    trials, run = src.trials(), src.eval_run()
+    parts = []
+    for spec in TABLES:
+        if spec.route is not None:
+            continue
+        rows = table_rows(trials, spec, "complete")
+        rows[0] = [f"Table {spec.number}: {spec.title.split(',')[0].lower()}", *rows[0][1:]]
+        rows += [[f"paper {k}", "", *(f"{v:.2f}" for v in vs)] for k, vs in spec.paper.items()]
+        parts += [markdown(rows), ""]
+    imp = [["change (mean over the trials both have)", "complete", "preempt", "paper"]]
+    by_mode = {mode: improvements(trials, mode) for mode in ("complete", "preempt")}
+    for i, c in enumerate(by_mode["complete"]):
+        p = by_mode["preempt"][i]
+        imp.append(
+            [
+                f"{c['what']}: {c['with_prediction']} vs {c['baseline']}",
+                "–" if c["measured"] is None else f"{c['measured']:+.1%}",
+                "–" if p["measured"] is None else f"{p['measured']:+.1%}",
+                f"{c['paper']:+.0%}",
+            ]
+        )
+    t = run["timings_s"]
+    agree = (
+        f"the processes and in-process agree on {run['agree']} of {run['runs']} trials"
+        if run["processes_run"]
+        else "in-process only"
+    )
+    parts += [
+        markdown(imp),
+        "",
+        f"{run['runs']} trials ({len(run['sessions'])} sessions × {len(run['strategies'])} strategies × "
+        f"{len(run['modes'])} modes); {agree}. Times: {t.get('processes_s', 0):.0f} s through the "
+        f"processes, {t['in_process_s']:.0f} s in-process, {t['total_s']:.0f} s in all with the report and "
+        "the figures.",
+        "",
+        made_by(run),
+    ]
+    return "\n".join(parts)
+
+
+# --- Benchmark ---------------------------------------------------------------------------------
+
+
+def _hop(r: dict[str, Any], name: str) -> str:
+    h = r["hops"][name]
+    return f"p50 {_ms(h['p50_ms'])} ms / p99 {_ms(h['p99_ms'])} ms"
+
+
+def replay(src: Source) -> str:
+    acked, four, realtime = (src.json(f"replay-{n}.json") for n in ("acked", "acked-inflight4", "realtime"))
+    text = [
+        f"Here: **acked** (the bridge sends frame k+1 once the robot state of frame k is back) "
+        f"{acked['frames_per_s']:.0f} frames/s, end to end {_hop(acked, 'end_to_end')}; with "
+        f"`--inflight 4` {four['frames_per_s']:.0f} frames/s; **realtime** {realtime['frames_per_s']:.1f} "
+        f"frames/s with end to end {_hop(realtime, 'end_to_end')} (tracker→predictor "
+        f"{_hop(realtime, 'tracker->predictor')}).",
+        "",
+        made_by(acked, four, realtime),
+    ]
+    return "\n".join(text)
+
+
+def latency(src: Source) -> str:
+    r = src.json("latency-10min.json")
+    e2e = r["hops"]["end_to_end"]
+    hops = ", ".join(
+        f"{name.replace('->', '→')} {_ms(r['hops'][name]['p50_ms'])} / {_ms(r['hops'][name]['p99_ms'])}"
+        for name in ("tracker->predictor", "predictor->selector", "selector->executor")
+    )
+    text = [
+        f"{r['seconds'] / 60:g} minutes here: {r['frames']} frames, **{r['deadline_misses']} deadline "
+        f"misses**, end to end **p50 {_ms(e2e['p50_ms'])} ms, p99 {_ms(e2e['p99_ms'])} ms** (max "
+        f"{_ms(e2e['max_ms'])} ms); {hops} ms (p50 / p99).",
+        "",
+        made_by(r),
+    ]
+    return "\n".join(text)
+
+
+def soak(src: Source) -> str:
+    r = src.json("soak-10min.json")
+    mem = ", ".join(
+        f"{name} {m['first_mb']:.1f} → {m['last_mb']:.1f} MB ({m['mb_per_min']:+.2f} MB/min)"
+        for name, m in r["memory"].items()
+        if m["first_mb"] is not None and m["mb_per_min"] is not None
+    )
+    windows = [s["e2e_p99_ms"] for s in r["samples"] if s["e2e_p99_ms"] is not None]
+    text = [
+        f"Over {r['minutes']:g} minutes here: {r['states']} robot states (the count is of `executor/state` "
+        f"messages the bench received, one per frame answered end to end), {r['deadline_misses']} deadline "
+        f"misses; end to end p99 {_ms(r['e2e_p99_first_ms'])} ms in the first {r['sample_s']:g} s window and "
+        f"{_ms(r['e2e_p99_last_ms'])} ms in the last (range over the windows {_ms(min(windows))}–"
+        f"{_ms(max(windows))} ms). Memory, first sample → last (least squares over the samples after the "
+        f"first): {mem}.",
+        "",
+        made_by(r),
+    ]
+    return "\n".join(text)
+
+
+RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
+    "table1": (("results/bench/gp.json",), table1),
+    "table2": (tuple(f"results/bench/{n}" for n, _ in PREDICT_SETS), table2),
+    "cells": (("results/bench/cells.json", "results/bench/cells-regular.json"), cells),
+    "timeline": (("results/bench/timeline-2-11.json",), timeline),
+    "library": (("results/bench/library.json",), library),
+    "eval": (("results/eval/trials.csv", "results/eval/run.json"), eval_headline),
+    "replay": (
+        tuple(f"results/bench/replay-{n}.json" for n in ("acked", "acked-inflight4", "realtime")),
+        replay,
+    ),
+    "latency": (("results/bench/latency-10min.json",), latency),
+    "soak": (("results/bench/soak-10min.json",), soak),
+}
+
+
+def render(text: str, root: Path = REPO, only: Sequence[str] | None = None) -> str:
+    """``text`` with every generated block rewritten from its files (unknown names are refused)."""
+
+    def block(match: re.Match[str]) -> str:
+        name = match["name"]
+        if name not in RENDERERS:
+            raise ValueError(f"unknown generated block {name!r}; known: {', '.join(RENDERERS)}")
+        if only is not None and name not in only:
+            return match[0]
+        files, renderer = RENDERERS[name]
+        opening = (
+            f"<!-- generated: {name} (from {', '.join(files)}; `hapticflow report readme` rewrites it) -->\n"
+        )
+        return opening + renderer(Source(root)).rstrip("\n") + "\n" + match["close"]
+
+    return BLOCK.sub(block, text)
+
+
+def blocks(text: str) -> list[str]:
+    return [m["name"] for m in BLOCK.finditer(text)]
+
+
+def differing(text: str, root: Path = REPO) -> list[str]:
+    """The names of the blocks whose text is not what their files render."""
+    fresh = {m["name"]: m[0] for m in BLOCK.finditer(render(text, root))}
+    return [m["name"] for m in BLOCK.finditer(text) if fresh[m["name"]] != m[0]]
