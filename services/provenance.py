@@ -76,4 +76,6 @@ def provenance(argv: list[str] | None = None) -> dict[str, Any]:
         "commit": f"{commit}+dirty" if commit and status else commit,
         "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "machine": machine(),
+        # other work on the machine skews timings: the 1-minute load as the figures were written
+        "loadavg_1min": round(os.getloadavg()[0], 2),
     }

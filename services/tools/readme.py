@@ -208,9 +208,9 @@ def table2(src: Source) -> str:
     text = [
         markdown(rows),
         "",
-        "Only valid predictions are scored (a model says its prediction is not valid while its window "
-        "warms up after a trial starts, and for a tracker fault), and only those whose target time lies "
-        "within the trial:",
+        "Only valid predictions are scored (a prediction is not valid while the model's window fills "
+        "after a trial starts, and for 10 samples after a tracker gap, jump or freeze), and only those "
+        "whose target time lies within the trial:",
         "",
         markdown(counts),
         "",
