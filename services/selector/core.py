@@ -17,8 +17,9 @@ Readings of the ambiguous lines (DESIGN.md):
 
 α scales distances as written (r₁ = d·α), so an interior point is chosen up to r/α from the hand
 used. A strategy that needs a prediction and gets none decides as its no-prediction counterpart
-(STB→STA, STD→STC, STF→STE); one that needs gaze and gets none (or no point within λ) decides as
-its gaze-free counterpart (STE→STC, STF→STD). Either way ``Decision.note`` says so.
+(``WITHOUT_PREDICTION``: STB→STA, STD→STC, STF→STE, STV→STC); one that needs gaze and gets none
+(or no point within λ) decides as its gaze-free counterpart (STE→STC, STF→STD). Either way
+``Decision.note`` says so.
 """
 
 from __future__ import annotations
@@ -110,6 +111,18 @@ def _as(decision: Decision, note: str) -> Decision:
     return replace(decision, note=note)
 
 
+# the strategy each one decides as when its prediction is missing (DESIGN.md, real-time mode); the
+# strategies read it, so the fallback the README documents is this table and nothing else
+WITHOUT_PREDICTION: dict[str, str] = {"STB": "STA", "STD": "STC", "STF": "STE", "STV": "STC"}
+NEEDS_PREDICTION: frozenset[str] = frozenset(WITHOUT_PREDICTION)
+
+
+def _without_prediction(name: str, inputs: Inputs, scene: Scene, params: Params) -> Decision:
+    """``name``'s decision with no prediction: its counterpart's in ``WITHOUT_PREDICTION``."""
+    counterpart = WITHOUT_PREDICTION[name]
+    return _as(STRATEGIES[counterpart](inputs, scene, params), f"no prediction: as {counterpart}")
+
+
 def _predicted_or_safe(predicted: Vec3, scene: Scene, params: Params) -> Decision:
     """The second half of Alg. 4 and 5: the predicted hand's point if r₂ < r, else its safe point."""
     p_gp, d_pred = nearest(scene.interaction, predicted)
@@ -127,7 +140,7 @@ def strategy_sta(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
 def strategy_stb(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
     """STB (GP-NN, Alg. 2): the interaction point nearest to the predicted hand."""
     if inputs.predicted is None:
-        return _as(strategy_sta(inputs, scene, params), "no prediction: as STA")
+        return _without_prediction("STB", inputs, scene, params)
     point, _ = nearest(scene.interaction, inputs.predicted)
     return Decision(point.id, "interaction", "gp", inputs.predicted)
 
@@ -144,7 +157,7 @@ def strategy_std(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     """STD (Safe GP-NN, Alg. 4): the hand's NN point if r₁ < r, else the predicted hand's if
     r₂ < r, else the safe point of the predicted hand's point."""
     if inputs.predicted is None:
-        return _as(strategy_stc(inputs, scene, params), "no prediction: as STC")
+        return _without_prediction("STD", inputs, scene, params)
     p_nn, d_hand = nearest(scene.interaction, inputs.hand)
     if d_hand * params.alpha < params.r:  # r₁
         return Decision(p_nn.id, "interaction", "nn", inputs.hand)
@@ -165,7 +178,7 @@ def strategy_stf(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     """STF (Gaze Safe GP-NN, Alg. 5): the gaze point if r₁ < r, else the predicted hand's point if
     r₂ < r, else the safe point of the predicted hand's point."""
     if inputs.predicted is None:
-        return _as(strategy_ste(inputs, scene, params), "no prediction: as STE")
+        return _without_prediction("STF", inputs, scene, params)
     p_gz = gaze_point(inputs, scene, params)
     if p_gz is None:
         return _as(strategy_std(inputs, scene, params), "no gaze point: as STD")
@@ -183,13 +196,14 @@ def strategy_stv(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     margin between the predicted hand's nearest and second-nearest interaction points. A sure
     prediction commits early — within ``commit_r`` (scaled by α, as r is) instead of r; an unsure
     one is not used at all: the robot waits on the safe point of the raw hand's point, as STC.
-    The hand within r of a point (scaled by α) takes that point, as in STD line 7.
+    The hand within r of a point (scaled by α) takes that point, as in STD line 7. Without a
+    prediction (or its variance) it decides as STC before that rule, as STD does.
     """
+    if inputs.predicted is None or inputs.predicted_variance is None:
+        return _without_prediction("STV", inputs, scene, params)
     p_nn, d_hand = nearest(scene.interaction, inputs.hand)
     if d_hand * params.alpha < params.r:
         return Decision(p_nn.id, "interaction", "nn", inputs.hand)
-    if inputs.predicted is None or inputs.predicted_variance is None:
-        return _as(strategy_stc(inputs, scene, params), "no prediction: as STC")
     predicted = inputs.predicted
     ranked = sorted(scene.interaction, key=lambda q: math.dist(q.position, predicted))
     p_gp = ranked[0]
@@ -213,9 +227,6 @@ STRATEGIES: dict[str, Strategy] = {
     "STF": strategy_stf,
     "STV": strategy_stv,
 }
-# the strategy each one decides as when its prediction is missing (DESIGN.md, real-time mode)
-WITHOUT_PREDICTION: dict[str, str] = {"STB": "STA", "STD": "STC", "STF": "STE", "STV": "STC"}
-NEEDS_PREDICTION: frozenset[str] = frozenset(WITHOUT_PREDICTION)
 
 
 def get_strategy(name: str) -> Strategy:

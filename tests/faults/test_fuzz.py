@@ -239,7 +239,13 @@ def run(
             time.sleep(0.01)  # bursts of 200: fast, but the replay's frames get their turn
     publish_s = time.time() - started_fuzz
     print(f"\n{PAYLOADS} payloads in {publish_s:.2f} s ({PAYLOADS / publish_s:.0f}/s): {dict(sent)}")
-    time.sleep(2.0)
+    # the window checked below ends 2 s after the last payload: the replay's decisions past its end
+    window_end = started_fuzz + publish_s + 2.0
+
+    def past_the_window() -> bool:
+        return any(s.at > window_end and s.message.strategy != FUZZ for s in list(w.decisions))  # type: ignore[attr-defined]
+
+    wait_until(past_the_window, 30, "the replay's decisions 2 s after the last payload", interval=0.1)
 
     stream_keys = {s.key(CELL) for s in SUBSCRIBERS}
     key_counts: dict[str, int] = {}
@@ -275,7 +281,9 @@ def run(
 
     # the replay held 34 Hz: one decision per frame, none late, throughout the fuzzing
     real = [s for s in list(w.decisions) if s.message.strategy != FUZZ]  # type: ignore[attr-defined]
-    during = [s for s in real if started_fuzz <= s.at <= started_fuzz + publish_s + 2.0]
+    # up to the first decision past the window, so a stall at its end is a gap here too
+    after = [s for s in real if s.at >= started_fuzz]
+    during = after[: next(i for i, s in enumerate(after) if s.at > window_end) + 1]
     seqs = [s.message.frame_seq for s in during]  # type: ignore[attr-defined]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "one decision per frame"
     span = during[-1].at - during[0].at

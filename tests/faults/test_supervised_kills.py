@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,9 @@ import pytest
 from schemas import keys
 from schemas.codec import decode
 from schemas.messages import TrackerFrame
+from services.executor import ur5
+from services.executor.library import Limits
+from services.executor.ur5_core import STOP_DECEL_RAD_S2
 from services.runtime.recording import read_messages
 from services.stack import free_endpoint
 from tests.conftest import wait_until
@@ -21,11 +25,44 @@ from tests.faults.helpers import FRAME_S, SERVICES, Supervised, Watcher
 pytestmark = pytest.mark.faults
 STALE_S = 0.5
 MIN_CLEARANCE_M = 0.05
+SECOND = round(1 / FRAME_S)  # messages in a second of the replay's frames
 
 
 def frames_in(path: Path) -> list[int]:
     key = keys.TRACKER_FRAME.key("cell0")
     return [decode(m.payload, TrackerFrame).seq for m in read_messages(path) if m.topic == key]
+
+
+def back_at_work(w: Watcher, service: str, killed: float, back: float) -> tuple[Callable[[], bool], str]:
+    """What the checks below need of ``service``'s restart before the next kill, and its name."""
+    if service == "predictor":  # predictions resumed after the new one's warm-up (≤ 1 s)
+        return (
+            lambda: sum(not d.fallback for d in w.decision_msgs() if d.frame_wall > back + 1.0) >= SECOND,
+            "a second of predicted decisions from 1 s after the predictor's token",
+        )
+    if service == "selector":  # the executor resumed on the new selector's targets
+
+        def resumed() -> bool:
+            resumes = [e.pub_wall for e in w.event_msgs() if e.event == "resume" and e.pub_wall > killed]
+            return bool(resumes) and sum(s.pub_wall > resumes[0] for s in w.state_msgs()) >= SECOND
+
+        return resumed, "a second of robot states after the executor's resume"
+    if service == "executor":
+        return (
+            lambda: sum(s.pub_wall > back for s in w.state_msgs()) >= SECOND,
+            "a second of states from the new executor",
+        )
+    if service == "recorder":  # the new file has frames before the bridge is killed
+
+        def recording() -> bool:
+            try:
+                return w.status("recorder").messages_in.get(keys.TRACKER_FRAME.suffix, 0) >= SECOND
+            except AssertionError:  # no status reply in time: ask again
+                return False
+
+        return recording, "a second of frames taken by the new recorder"
+    # the bridge: states again, from its new replay
+    return lambda: sum(s.at > back for s in w.states) >= SECOND, "states after the bridge"
 
 
 def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
@@ -41,7 +78,7 @@ def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
         wait_until(
             lambda: sum(not d.fallback for d in w.decision_msgs()[-40:]) >= 30, 60, "predicted decisions"
         )
-        time.sleep(1.0)
+        wait_until(lambda: len(w.states) >= SECOND, 30, "a second of robot states")
         for service in SERVICES:
             pid = sup.wait_pid(service)
             killed = time.time()
@@ -51,10 +88,10 @@ def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
             assert back is not None and sup.pid(service) not in (0, pid)
             kills[service] = (killed, back)
             print(f"\n{service}: killed, token back after {back - killed:.2f} s (new pid {sup.pid(service)})")
-            time.sleep(2.5 if service in ("predictor", "tracker_bridge") else 1.5)
-        # the pipeline runs on after the bridge's restart
+            condition, what = back_at_work(w, service, killed, back)
+            wait_until(condition, 30, what, interval=0.1)
+        # the pipeline runs on after the bridge's restart (waited for above)
         bridge_back = kills["tracker_bridge"][1]
-        wait_until(lambda: sum(s.at > bridge_back for s in w.states) >= 34, 5, "states after the bridge")
         first_state = min(s.at for s in w.states if s.at > bridge_back)
         print(f"tracker_bridge back: first robot state {first_state - bridge_back:.2f} s after its token")
     finally:
@@ -111,8 +148,23 @@ def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
     assert before.joints is not None and resumed_state.joints is not None
     drift = max(abs(a - b) for a, b in zip(before.joints, resumed_state.joints, strict=True))
     path = (resumed_state.prop_path_m or 0.0) - (before.prop_path_m or 0.0)
-    print(f"after the hold: joints moved at most {drift:.4f} rad, prop {path:.3f} m since the last state")
+    print(
+        f"last state before the kill to the first after the hold: joints moved at most {drift:.4f} rad,"
+        f" prop {path:.3f} m"
+    )
     assert any(e.event == "resume" and e.pub_wall > hold.pub_wall for e in events)
+    # nothing moves while held (the executor publishes no state between targets, so its events and
+    # the next state tell): no start, arrival or stop until the resume on the new selector's target
+    after_hold = events[events.index(hold) + 1 :]
+    assert after_hold[0].event == "resume", [(e.event, e.detail) for e in after_hold[:3]]
+    # ... the arm at rest when that target comes ...
+    assert resumed_state.joint_velocities is not None
+    assert all(v == 0.0 for v in resumed_state.joint_velocities), resumed_state.joint_velocities
+    # ... and the prop no further on than it could go until the hold at the TCP speed limit (Vm),
+    # braking from it included (the fastest joint at most at full speed, decelerated at stopJ's)
+    moving_s = (hold.at_stamp - before.stamp) + FRAME_S
+    braking_m = Limits().vm_m_s * (ur5.JOINT_SPEED_RAD_S / STOP_DECEL_RAD_S2) / 2
+    assert 0.0 <= path <= 1.05 * (Limits().vm_m_s * moving_s + braking_m), (path, moving_s)
 
     # -- executor: states again after its restart; never closer to the person than the clearance --
     killed, back = kills["executor"]

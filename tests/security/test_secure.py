@@ -229,7 +229,7 @@ def test_the_observer_sees_everything_and_publishes_nothing(stack: SecureStack) 
             put_target(observer, target(cell, seq))
             observer.put(f"hri/{cell}/tracker/frame", b"from the observer")
             observer.put(f"hri/{cell}/executor/state", b"from the observer")
-            time.sleep(0.05)
+            time.sleep(0.05)  # paced: forged messages spread over time, as an intruder would send them
         seq = 100
 
         def seen() -> bool:
@@ -239,7 +239,14 @@ def test_the_observer_sees_everything_and_publishes_nothing(stack: SecureStack) 
             return bool(watch.on(keys.EXECUTOR_STATE.key(cell)))
 
         wait_until(seen, 30, "the observer to see the executor's state", interval=0.1)
-        time.sleep(0.5)
+        # the state for the last target put, which went out after every forged message: one the
+        # router let through would have come before it
+        last = seq - 1
+
+        def answered() -> set[int]:
+            return {decode(p, RobotState).frame_seq for p in watch.on(keys.EXECUTOR_STATE.key(cell))}
+
+        wait_until(lambda: last in answered(), 10, "the executor's state for the last target")
         # everything it saw came from the services: the targets it put never got out
         assert all(decode(p, TargetDecision).seq >= 100 for p in watch.on(keys.SELECTOR_TARGET.key(cell)))
         assert watch.on(f"hri/{cell}/tracker/frame") == []
@@ -267,7 +274,9 @@ def test_a_short_session_replays_end_to_end_through_the_secure_profile(
     try:
         with stack.session("observer") as observer:
             watch = Watch(observer, "hri/cell0/**")
-            time.sleep(0.5)
+            # a query answered on the same link after the subscriber's declaration: the router has
+            # taken the declaration (in order), so the watch gets the replay from its first state
+            executor_status(observer, "cell0")
             stack.start(
                 "bridge", "tracker_bridge", "--connect", stack.endpoint, "--pacing", "acked",
                 "--sessions", str(session),

@@ -8,6 +8,7 @@ import pytest
 from schemas import keys
 from schemas.messages import ServiceStatus, TrackerFrame
 from schemas.scene import DEFAULT_SCENE, Scene, load_scene
+from tests.conftest import SHARED_DATA
 
 pytestmark = pytest.mark.unit
 
@@ -81,14 +82,21 @@ def test_exported_json_schemas_are_current(tmp_path: Path) -> None:
         )
 
 
-SCENE_CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "scene" / "lobbybot_points.csv"
+# the authors' points the bundled scene was built from; they live in the workspace's shared data
+# beside the repository, which holds no copy of them (deploy/scene/lobbybot.toml is what they became)
+SCENE_CSV = SHARED_DATA / "scene" / "lobbybot_points.csv"
 
 
-@pytest.mark.skipif(not SCENE_CSV.exists(), reason=f"shared data not at {SCENE_CSV}")
 def test_scene_file_is_the_authors_csv() -> None:
     import csv
 
+    if not SCENE_CSV.exists():
+        pytest.skip(
+            f"{SCENE_CSV} is missing (the workspace's shared data, outside the repository):"
+            " deploy/scene/lobbybot.toml is not checked against the authors' points"
+        )
     scene = load_scene()
+    assert SCENE_CSV.as_posix().endswith("/" + scene.source)  # the file the TOML says it came from
     rows = list(csv.DictReader(SCENE_CSV.open()))
     assert len(rows) == len(scene.points)
     for row in rows:

@@ -15,6 +15,7 @@ from services.selector.core import (
     WITHOUT_PREDICTION,
     Inputs,
     Params,
+    decide_frame,
     gaze_point,
     strategy_sta,
     strategy_stb,
@@ -142,9 +143,22 @@ def test_stf_without_gaze_is_std_and_without_prediction_is_ste() -> None:
     assert (d.point, d.note) == (12, "no prediction: as STE")
 
 
-def test_every_prediction_strategy_has_a_counterpart() -> None:
-    assert set(WITHOUT_PREDICTION) == {"STB", "STD", "STF", "STV"}
-    assert set(WITHOUT_PREDICTION.values()) <= set(STRATEGIES)
+# the no-prediction counterparts as the README documents them (Selection): written out here, not
+# read from the table, so a wrong entry in the table fails
+COUNTERPART = {"STB": "STA", "STD": "STC", "STF": "STE", "STV": "STC"}
+
+
+def test_the_fallback_table_is_the_documented_one() -> None:
+    assert WITHOUT_PREDICTION == COUNTERPART
+
+
+def test_stv_without_prediction_is_stc_also_where_its_hand_rule_would_take_the_point() -> None:
+    # 0.22 m from point 1: α·d = 0.176 < r (STV's hand rule) but d ≥ r (STC's): STC's safe point
+    hand = at(1, dx=0.22)
+    sure = Inputs(hand=hand, predicted=at(2), predicted_variance=(1e-4, 1e-4, 1e-4))
+    assert strategy_stv(sure, SCENE, P).point == 1
+    d = strategy_stv(Inputs(hand=hand), SCENE, P)
+    assert (d.point, d.kind, d.note) == (11, "safe", "no prediction: as STC")
 
 
 def test_stv_commits_early_on_a_sure_prediction_and_waits_safe_on_an_unsure_one() -> None:
@@ -176,6 +190,46 @@ vec = st.tuples(coord, coord, coord)
 unit = vec.filter(lambda v: math.sqrt(sum(c * c for c in v)) > 1e-3).map(
     lambda v: tuple(c / math.sqrt(sum(x * x for x in v)) for c in v)
 )
+# a hand near an interaction point (within 0.35 m on each axis): where r and r/α differ
+offset = st.floats(-0.35, 0.35, allow_nan=False)
+near = st.tuples(st.sampled_from(LOBBY.interaction), offset, offset, offset).map(
+    lambda p: (p[0].position[0] + p[1], p[0].position[1] + p[2], p[0].position[2] + p[3])
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    hand=near | vec,
+    predicted=vec,
+    origin=st.none() | vec,
+    direction=unit,
+    name=st.sampled_from(sorted(STRATEGIES)),
+)
+def test_a_decision_without_a_prediction_is_the_counterparts(
+    hand: tuple[float, float, float],
+    predicted: tuple[float, float, float],
+    origin: tuple[float, float, float] | None,
+    direction: tuple[float, float, float],
+    name: str,
+) -> None:
+    gaze = (origin, direction if origin is not None else None)
+    without = Inputs(hand, None, None, *gaze)
+    d, reasons = decide_frame(name, without, "deadline", LOBBY, P)
+    if name not in COUNTERPART:  # it never reads a prediction: one changes nothing
+        with_one = Inputs(hand, predicted, (1e-4, 1e-4, 1e-4), *gaze)
+        assert STRATEGIES[name](with_one, LOBBY, P) == d
+        assert "deadline" not in reasons
+        return
+    counterpart = COUNTERPART[name]
+    expected = STRATEGIES[counterpart](without, LOBBY, P)
+    assert (d.point, d.kind, d.rule, d.hand_used) == (
+        expected.point,
+        expected.kind,
+        expected.rule,
+        expected.hand_used,
+    )
+    assert d.note == f"no prediction: as {counterpart}"
+    assert reasons == ("deadline", d.note)  # published as a fallback, with why
 
 
 @settings(max_examples=200, deadline=None)

@@ -153,9 +153,15 @@ def test_status_config_and_liveliness_are_served(router: str, cell: str) -> None
 
 def test_a_wildcard_service_answers_for_every_cell(router: str) -> None:
     with node("recorder", "*", router) as n, open_session("client", [router]) as observer:
-        replies = list(observer.get(keys.status_key("anycell", "recorder"), timeout=5))
-        assert len(replies) == 1 and replies[0].ok is not None
         assert n.cell == "*"
+        for cell in ("anycell", unique_cell()):
+            replies = list(observer.get(keys.status_key(cell, "recorder"), timeout=5))
+            assert len(replies) == 1 and replies[0].ok is not None, replies
+            reply = replies[0].ok
+            assert str(reply.key_expr) == keys.status_key(cell, "recorder")  # on the key asked
+            assert str(reply.encoding) == "application/msgpack;ServiceStatus/1"
+            status = decode(reply.payload.to_bytes(), ServiceStatus)
+            assert (status.service, status.cell) == ("recorder", "*") and status.uptime_s >= 0
 
 
 def test_unknown_profile_is_named() -> None:
@@ -175,14 +181,28 @@ def test_encoding_is_attached_to_published_samples(router: str, cell: str) -> No
 
 
 @pytest.mark.parametrize("profile", ["client", "peer"])
-def test_each_profile_connects_through_the_router(router: str, cell: str, profile: str) -> None:
-    settings = ServiceSettings(cell=cell, connect=[router], zenoh=profile)
-    with Node("pub", settings) as a, node("sub", cell, router) as b:
+def test_each_profile_connects_through_the_router(endpoint: str, cell: str, profile: str) -> None:
+    settings = ServiceSettings(cell=cell, connect=[endpoint], zenoh=profile)
+    with (
+        open_session("router", listen=[endpoint]) as router,
+        Node("pub", settings) as a,
+        node("sub", cell, endpoint) as b,
+    ):
+        # the router sees the node in the mode its profile is named for, and the node the router
+
+        def modes() -> dict[str, str]:
+            return {str(t.zid): str(t.whatami) for t in router.info.transports()}
+
+        node_zid = str(a.session.info.zid())
+        wait_until(lambda: node_zid in modes(), 5, "the router to see the node")
+        assert modes()[node_zid] == profile, modes()
+        assert [str(z) for z in a.session.info.routers_zid()] == [str(router.info.zid())]
         inbox = Inbox(b)
         pub = a.publisher(keys.TRACKER_FRAME)
         wait_until(lambda: matching(pub._pub), 5, "a matching subscriber")
         pub.put(frame(cell, 0))
         inbox.wait(1)
+        assert [m for m, _ in inbox.items] == [frame(cell, 0)]
 
 
 def test_a_failing_handler_is_counted_and_the_service_goes_on(router: str, cell: str) -> None:
