@@ -101,7 +101,8 @@ bench: library
 readme: $(STAMP)
 	$(BIN)/hapticflow report readme
 
-test-unit: $(STAMP)
+# the executor's unit tests read the trajectory library from its cache: build it first, visibly
+test-unit: library
 	$(BIN)/python -m pytest -m unit
 
 lint: $(STAMP)

@@ -67,9 +67,11 @@ def machine() -> dict[str, Any]:
 
 
 def provenance(argv: list[str] | None = None) -> dict[str, Any]:
-    """The command as typed (``hapticflow …``), the commit (``+dirty`` with local changes), when, where."""
+    """The command as typed (``hapticflow …``), the commit (``+dirty`` with local changes outside
+    ``results/``), when, where."""
     args = sys.argv[1:] if argv is None else argv
-    status = _git("status", "--porcelain", "--untracked-files=no")
+    # results/ is what the commands write: their own output does not make the code dirty
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)results")
     commit = _git("rev-parse", "--short=12", "HEAD")
     return {
         "command": shlex.join(["hapticflow", *args]),

@@ -243,8 +243,10 @@ def cells(src: Source) -> str:
         + (f" (p99 {_ms(reg['p99_ms'])} ms)" if reg else "")
         + "."
     )
-    cpu = [f"{s['predictor_cpu_pct']:.0f} % of one core at {n} cells" for n, s in sorted(steps.items())
-           if s.get("predictor_cpu_pct") is not None and n in (best, best // 2)]  # fmt: skip
+    half = max((n for n in steps if n <= best // 2), default=None)
+    cpu = [f"{s['predictor_cpu_pct']:.0f} % of one core at {n} cells"
+           for n, s in sorted(steps.items(), reverse=True)
+           if s.get("predictor_cpu_pct") is not None and n in (best, half)]  # fmt: skip
     text = [
         "Here: "
         + "".join(parts)
@@ -360,6 +362,10 @@ def eval_headline(src: Source) -> str:
 # --- Benchmark ---------------------------------------------------------------------------------
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "es" if noun.endswith("s") else "s")
+
+
 def _hop(r: dict[str, Any], name: str) -> str:
     h = r["hops"][name]
     return f"p50 {_ms(h['p50_ms'])} ms / p99 {_ms(h['p99_ms'])} ms"
@@ -387,8 +393,9 @@ def latency(src: Source) -> str:
         for name in ("tracker->predictor", "predictor->selector", "selector->executor")
     )
     text = [
-        f"{r['seconds'] / 60:g} minutes here: {r['frames']} frames, **{r['deadline_misses']} deadline "
-        f"misses**, end to end **p50 {_ms(e2e['p50_ms'])} ms, p99 {_ms(e2e['p99_ms'])} ms** (max "
+        f"{r['seconds'] / 60:g} minutes here: {r['frames']} frames, "
+        f"**{_count(r['deadline_misses'], 'deadline miss')}**, end to end **p50 {_ms(e2e['p50_ms'])} ms, "
+        f"p99 {_ms(e2e['p99_ms'])} ms** (max "
         f"{_ms(e2e['max_ms'])} ms); {hops} ms (p50 / p99).",
         "",
         made_by(r),
@@ -406,8 +413,9 @@ def soak(src: Source) -> str:
     windows = [s["e2e_p99_ms"] for s in r["samples"] if s["e2e_p99_ms"] is not None]
     text = [
         f"Over {r['minutes']:g} minutes here: {r['states']} robot states (the count is of `executor/state` "
-        f"messages the bench received, one per frame answered end to end), {r['deadline_misses']} deadline "
-        f"misses; end to end p99 {_ms(r['e2e_p99_first_ms'])} ms in the first {r['sample_s']:g} s window and "
+        f"messages the bench received, one per frame answered end to end), "
+        f"{_count(r['deadline_misses'], 'deadline miss')}; end to end p99 {_ms(r['e2e_p99_first_ms'])} ms "
+        f"in the first {r['sample_s']:g} s window and "
         f"{_ms(r['e2e_p99_last_ms'])} ms in the last (range over the windows {_ms(min(windows))}–"
         f"{_ms(max(windows))} ms). Memory, first sample → last (least squares over the samples after the "
         f"first): {mem}.",

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from services.evaluation.command import run_eval
-from services.tracker_bridge.sessions import SESSIONS_DIR
+from services.tracker_bridge.sessions import SESSIONS_DIR, SessionFile, load_session
 
 pytestmark = pytest.mark.integration
 
@@ -34,3 +34,30 @@ def test_processes_and_in_process_agree_on_every_trial(tmp_path: Path) -> None:
     assert (out / "table7-complete.csv").exists() and (out / "trials.csv").exists()
     assert (out / "prediction-z.png").stat().st_size > 10_000
     assert (out / "detection-sta-stb-complete.png").exists()
+
+
+def _csv_session(path: Path, session: SessionFile) -> Path:
+    """One reach of a bundled session as a tracker CSV without from/to columns."""
+    frames = [f for f in session.frames if f.trial == 5]
+    lines = ["t,hand_x,hand_y,hand_z"]
+    lines += [f"{f.stamp - frames[0].stamp:.6f},{f.hand[0]},{f.hand[1]},{f.hand[2]}" for f in frames]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_a_csv_session_without_metadata_and_a_sweep_in_process(tmp_path: Path) -> None:
+    """In-process only, but a whole evaluation and a sweep (~45 s): not a unit test."""
+    from services.evaluation.command import run_sweep
+
+    csv_path = _csv_session(tmp_path / "reach.csv", load_session(SESSION))
+    result = run_eval(
+        [csv_path], ["STA"], ["complete"], tmp_path / "eval", in_process_only=True, make_figures=False
+    )
+    (trial,) = result["trials"]
+    assert trial["session"] == "reach" and trial["to_point"] is None
+    assert trial["final_from"] == "nearest_to_last_hand" and trial["final_point"] == 4  # the 3→4 reach
+    assert trial["Tr"] is not None and trial["Td"] is not None
+    sweep = run_sweep([csv_path], ["STD"], ["complete"], ["r=0.1,0.3", "window=1.0,2.0"], tmp_path / "sweep")
+    table = sweep.read_text()
+    assert table.count("| STD | complete |") == 4
+    assert "r=0.1 window=1.0" in table and "r=0.3 window=2.0" in table
