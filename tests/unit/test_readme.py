@@ -16,7 +16,8 @@ README = REPO / "README.md"
 
 
 def test_every_generated_block_agrees_with_its_files() -> None:
-    assert differing(README.read_text()) == [], "run `hapticflow report readme` (make readme)"
+    stale = differing(README.read_text())
+    assert stale == [], f"README blocks {stale} differ from their files: run `make readme`"
 
 
 def test_every_renderer_has_its_block_once_and_its_files_exist() -> None:
