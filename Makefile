@@ -38,13 +38,16 @@ $(STAMP): pyproject.toml requirements.lock
 	touch $(STAMP)
 
 # Resolves pyproject.toml (its [dev] extra and its build backend) into requirements.lock with uv,
-# run from a throwaway venv so that uv itself is never a dependency of the project.
+# run from a throwaway venv so that uv itself is never a dependency of the project. The pins
+# already in the lock are kept where pyproject.toml allows them; `make lock LOCK_ARGS=--upgrade`
+# takes the newest versions it allows.
 UV_VERSION := 0.13.15
+LOCK_ARGS ?=
 lock:
 	test -x run/uv/bin/uv || { $(PY) -m venv run/uv && run/uv/bin/python -m pip install --quiet uv==$(UV_VERSION); }
 	$(PY) -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["build-system"]["requires"]))' \
 	  | run/uv/bin/uv pip compile pyproject.toml - --extra dev --generate-hashes --python-version 3.11 \
-	      --python-platform x86_64-manylinux_2_28 --custom-compile-command 'make lock' --quiet -o requirements.lock
+	      --python-platform x86_64-manylinux_2_28 --custom-compile-command 'make lock' --quiet $(LOCK_ARGS) -o requirements.lock
 
 library: $(STAMP)
 	$(BIN)/hapticflow library
