@@ -19,6 +19,7 @@ REASONS = (
     "not_a_map",  # msgpack, but not a map of fields
     "non_finite",  # a NaN or an infinity anywhere in the payload
     "schema",  # a map that violates the model (missing, extra or mistyped fields)
+    "too_large",  # over the model's MAX_BYTES, a map over its MAX_MAP_LEN, or nested too deep
     "wrong_cell",  # a valid message for another cell than the one served
     "duplicate_seq",  # the same seq again from the same publisher
     "out_of_order",  # a seq lower than one already seen
@@ -65,10 +66,33 @@ def _preview(payload: bytes, limit: int = 32) -> str:
     return repr(head) + ("…" if len(payload) > limit else "") + f" ({len(payload)} bytes)"
 
 
-def unpack(payload: bytes) -> dict[str, Any]:
-    """msgpack bytes → a plain field map, with the reasons ``undecodable`` and ``not_a_map``."""
+DEFAULT_MAX_BYTES = 64 * 1024
+DEFAULT_MAX_MAP_LEN = 256
+
+
+def max_bytes(model: type[BaseModel]) -> int:
+    """The largest payload ``model`` is decoded from (its ``MAX_BYTES``)."""
+    return int(getattr(model, "MAX_BYTES", DEFAULT_MAX_BYTES))
+
+
+def check_size(size: int, model: type[BaseModel]) -> None:
+    """``too_large`` before any byte is read: a hostile payload costs a length comparison."""
+    limit = max_bytes(model)
+    if size > limit:
+        raise DecodeError("too_large", f"payload of {size} bytes for {model.__name__} (at most {limit})")
+
+
+def unpack(payload: bytes, max_map_len: int = DEFAULT_MAX_MAP_LEN) -> dict[str, Any]:
+    """msgpack bytes → a plain field map, with the reasons ``undecodable``, ``not_a_map`` and
+    ``too_large`` (a map longer than ``max_map_len``, or deeper than msgpack's stack)."""
     try:
-        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_map_len=max_map_len)
+    except msgpack.StackError:
+        raise DecodeError("too_large", f"nested deeper than msgpack's stack: {_preview(payload)}") from None
+    except ValueError as exc:
+        if "exceeds max_" in str(exc):  # msgpack's own limits (map, array, str, bin lengths)
+            raise DecodeError("too_large", f"{exc} in payload {_preview(payload)}") from None
+        raise DecodeError("undecodable", f"{type(exc).__name__} on payload {_preview(payload)}") from None
     except Exception as exc:  # msgpack raises several unrelated types
         raise DecodeError("undecodable", f"{type(exc).__name__} on payload {_preview(payload)}") from None
     if not isinstance(obj, dict):
@@ -86,7 +110,8 @@ def _path(loc: tuple[int | str, ...]) -> str:
 
 def decode(payload: bytes, model: type[M]) -> M:
     """Bytes → validated ``model`` instance, or ``DecodeError``."""
-    fields = unpack(payload)
+    check_size(len(payload), model)
+    fields = unpack(payload, int(getattr(model, "MAX_MAP_LEN", DEFAULT_MAX_MAP_LEN)))
     try:
         return model.model_validate(fields)
     except ValidationError as exc:

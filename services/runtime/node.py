@@ -21,7 +21,15 @@ import zenoh
 from pydantic import BaseModel
 
 from schemas import keys
-from schemas.codec import DecodeError, decode, decode_attachment, encode, encode_attachment, encoding_for
+from schemas.codec import (
+    DecodeError,
+    check_size,
+    decode,
+    decode_attachment,
+    encode,
+    encode_attachment,
+    encoding_for,
+)
 from schemas.keys import Stream
 from schemas.messages import Message, ServiceConfig, ServiceStatus
 from services.runtime.session import open_session
@@ -221,11 +229,13 @@ class Node:
         key = str(sample.key_expr)
         parsed = keys.parse_key(key)
         suffix = parsed.suffix
-        payload = sample.payload.to_bytes()
+        payload = b""
         try:
             model = sub.stream.model if sub.stream is not None else parsed.model
             if model is None or not issubclass(model, Message):
                 raise DecodeError("unknown_key", f"no stream is published on key {key}")
+            check_size(len(sample.payload), model)  # before a byte is copied out of Zenoh
+            payload = sample.payload.to_bytes()
             message = decode(payload, model)
             key_cell = parsed.cell
             if message.cell != key_cell or (sub.served_cell != "*" and message.cell != sub.served_cell):

@@ -167,3 +167,58 @@ def test_schema_violations_name_the_field(change: object, needle: str) -> None:
 
 def test_wrong_model_is_a_schema_error() -> None:
     assert _reason(encode(EXAMPLES[0]), HandPrediction).reason == "schema"
+
+
+# -- hostile payloads are cheap to refuse -------------------------------------------------------
+
+
+def _refused(payload: bytes, model: type[BaseModel] = TrackerFrame) -> tuple[DecodeError, float, int]:
+    """The error, the seconds and the peak bytes Python allocated refusing ``payload``."""
+    import time
+    import tracemalloc
+
+    tracemalloc.start()
+    started = time.perf_counter()
+    try:
+        with pytest.raises(DecodeError) as caught:
+            decode(payload, model)
+        return caught.value, time.perf_counter() - started, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_a_million_key_map_is_refused_by_its_size_before_it_is_read() -> None:
+    payload = msgpack.packb({str(k): k for k in range(1_000_000)})  # the review's 8.9 MB case, ~11 MB here
+    err, seconds, peak = _refused(payload)
+    assert err.reason == "too_large" and f"payload of {len(payload)} bytes" in str(err)
+    assert seconds < 0.05 and peak < 1_000_000, (seconds, peak)
+
+
+@pytest.mark.parametrize(
+    ("payload", "names"),
+    [
+        (
+            msgpack.packb({str(k): k for k in range(5000)}),
+            "5000 exceeds max_map_len(256)",
+        ),  # 40 KB: under the cap
+        (
+            msgpack.packb({"hyper": {str(k): 0.0 for k in range(300)}}),
+            "300 exceeds max_map_len(256)",
+        ),  # nested
+        (b"\x91" * 60_000, "nested deeper"),  # 60 000 arrays one inside the next
+    ],
+)
+def test_a_payload_under_the_cap_that_would_amplify_is_refused_as_too_large(
+    payload: bytes, names: str
+) -> None:
+    err, seconds, peak = _refused(payload)
+    assert err.reason == "too_large" and names in str(err), err
+    assert seconds < 0.05 and peak < 5_000_000, (seconds, peak)
+
+
+def test_each_model_states_its_cap_and_a_summary_may_be_large() -> None:
+    for model in (*STREAM_MODELS, *REPLY_MODELS):
+        assert getattr(model, "MAX_BYTES", 0) >= 64 * 1024, model
+    frames = [{"t": k / 34, "point": 1 + k % 18, "kind": "interaction", "rule": "nn"} for k in range(20000)]
+    assert len(msgpack.packb(frames)) > 64 * 1024  # a long live trial's timeline is over a frame's cap
+    assert TrialSummary.MAX_BYTES > 10 * len(msgpack.packb(frames))  # 10 min of a decision per frame

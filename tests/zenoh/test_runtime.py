@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterator
 
 import msgpack
@@ -124,6 +125,29 @@ def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -
         }
         assert status.rejected_by_key[key]["undecodable"] == 1
         assert status.last_rejection is not None and "seq 3 after 5" in status.last_rejection
+
+
+def test_a_huge_payload_is_refused_by_size_and_the_stream_goes_on(router: str, cell: str) -> None:
+    """A 1M-key map (~11 MB) is counted ``too_large`` without being copied or read; frames go on."""
+    with node("sub", cell, router) as b, open_session("client", [router]) as raw:
+        inbox = Inbox(b)
+        key = keys.TRACKER_FRAME.key(cell)
+        wait_until(lambda: matching(raw.declare_publisher(key)), 5, "subscriber")
+        raw.put(key, encode(frame(cell, 1)))
+        inbox.wait(1)
+        raw.put(key, msgpack.packb({str(k): k for k in range(1_000_000)}))
+        raw.put(key, encode(frame(cell, 2)))
+        # both arrive before they are handled, so one poll times the refusal and the frame after it
+        wait_until(lambda: b._inbox.qsize() >= 2, 10, "the huge payload and the next frame queued")
+        started = time.perf_counter()
+        b.poll(0.0)
+        handled_s = time.perf_counter() - started
+        assert [m.seq for m, _ in inbox.items] == [1, 2]
+        assert b.rejected == {"too_large": 1}, b.rejected
+        assert b.status().last_rejection is not None and "for TrackerFrame (at most 65536)" in str(
+            b.status().last_rejection
+        )
+        assert handled_s < 0.05, handled_s
 
 
 def test_status_config_and_liveliness_are_served(router: str, cell: str) -> None:
