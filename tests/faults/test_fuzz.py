@@ -286,15 +286,17 @@ def run(
     during = after[: next(i for i, s in enumerate(after) if s.at > window_end) + 1]
     seqs = [s.message.frame_seq for s in during]  # type: ignore[attr-defined]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "one decision per frame"
-    span = during[-1].at - during[0].at
+    # timed by the selector's own publication clock: the rhythm under test is the service's, and
+    # this process's arrival times also carry its own fuzzing loop's stalls
+    published = [s.message.pub_wall for s in during]  # type: ignore[attr-defined]
+    span = published[-1] - published[0]
     rate = (len(during) - 1) / span
-    worst = max(b.at - a.at for a, b in itertools.pairwise(during))
+    worst = max(b - a for a, b in itertools.pairwise(published))
     deadline = sum("deadline" in (s.message.fallback_reason or "") for s in during)  # type: ignore[attr-defined]
     print(
         f"decisions while fuzzing: {len(during)} in {span:.1f} s = {rate:.1f}/s, longest gap"
         f" {worst * 1e3:.0f} ms, deadline misses {deadline}"
     )
     assert abs(rate - 1 / FRAME_S) < 1.0
-    # the watcher's clock shares this process with the fuzzing loop: a gap here is partly its own
     assert worst < 6 * FRAME_S
     assert deadline <= max(2, 0.02 * len(during))
