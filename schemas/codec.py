@@ -66,13 +66,21 @@ def _preview(payload: bytes, limit: int = 32) -> str:
     return repr(head) + ("…" if len(payload) > limit else "") + f" ({len(payload)} bytes)"
 
 
-DEFAULT_MAX_BYTES = 64 * 1024
-DEFAULT_MAX_MAP_LEN = 256
+# a model's MAX_BYTES / MAX_MAP_LEN (schemas/messages.py), these where it states none
+DEFAULT_MAX_BYTES = 64 * 1024  # a tracker frame is ~300 bytes
+DEFAULT_MAX_MAP_LEN = 256  # entries in any one map: a model has ~10 fields
+LARGE_MAX_BYTES = 16 * 1024 * 1024  # trial summaries and replies: a long trial, every cell served
+LARGE_MAX_MAP_LEN = 65536
 
 
 def max_bytes(model: type[BaseModel]) -> int:
     """The largest payload ``model`` is decoded from (its ``MAX_BYTES``)."""
     return int(getattr(model, "MAX_BYTES", DEFAULT_MAX_BYTES))
+
+
+def max_map_len(model: type[BaseModel]) -> int:
+    """The longest map ``model``'s payload may hold (its ``MAX_MAP_LEN``)."""
+    return int(getattr(model, "MAX_MAP_LEN", DEFAULT_MAX_MAP_LEN))
 
 
 def check_size(size: int, model: type[BaseModel]) -> None:
@@ -111,7 +119,7 @@ def _path(loc: tuple[int | str, ...]) -> str:
 def decode(payload: bytes, model: type[M]) -> M:
     """Bytes → validated ``model`` instance, or ``DecodeError``."""
     check_size(len(payload), model)
-    fields = unpack(payload, int(getattr(model, "MAX_MAP_LEN", DEFAULT_MAX_MAP_LEN)))
+    fields = unpack(payload, max_map_len(model))
     try:
         return model.model_validate(fields)
     except ValidationError as exc:

@@ -12,6 +12,8 @@ from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from schemas.codec import DEFAULT_MAX_BYTES, DEFAULT_MAX_MAP_LEN, LARGE_MAX_BYTES, LARGE_MAX_MAP_LEN
+
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # x, y, z, w
 NonNegInt = Annotated[int, Field(ge=0)]
@@ -24,9 +26,9 @@ class Message(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
     SCHEMA: ClassVar[str] = "Message"
     VERSION: ClassVar[int] = 1
-    # refused before decoding (codec ``too_large``): a tracker frame is ~300 bytes and ~10 fields
-    MAX_BYTES: ClassVar[int] = 64 * 1024
-    MAX_MAP_LEN: ClassVar[int] = 256  # entries in any one msgpack map of the payload
+    # larger payloads are refused before they are read (codec ``too_large``)
+    MAX_BYTES: ClassVar[int] = DEFAULT_MAX_BYTES
+    MAX_MAP_LEN: ClassVar[int] = DEFAULT_MAX_MAP_LEN
 
     cell: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")]
     seq: NonNegInt = Field(description="Per publisher, strictly increasing.")
@@ -201,8 +203,8 @@ class TrialSummary(Message):
     """What the recorder saw of one trial (``recorder/trial``)."""
 
     SCHEMA: ClassVar[str] = "TrialSummary"
-    MAX_BYTES: ClassVar[int] = 16 * 1024 * 1024  # a long live trial's timeline and segments
-    MAX_MAP_LEN: ClassVar[int] = 65536
+    MAX_BYTES: ClassVar[int] = LARGE_MAX_BYTES  # a long live trial's timeline and segments
+    MAX_MAP_LEN: ClassVar[int] = LARGE_MAX_MAP_LEN
     session: str
     trial: NonNegInt
     from_point: int | None = None
@@ -223,8 +225,8 @@ class ServiceStatus(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     SCHEMA: ClassVar[str] = "ServiceStatus"
     VERSION: ClassVar[int] = 1
-    MAX_BYTES: ClassVar[int] = 16 * 1024 * 1024  # a reply for every cell a service serves
-    MAX_MAP_LEN: ClassVar[int] = 65536
+    MAX_BYTES: ClassVar[int] = LARGE_MAX_BYTES  # a reply for every cell a service serves
+    MAX_MAP_LEN: ClassVar[int] = LARGE_MAX_MAP_LEN
 
     service: str
     cell: str
@@ -247,8 +249,8 @@ class ServiceConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     SCHEMA: ClassVar[str] = "ServiceConfig"
     VERSION: ClassVar[int] = 1
-    MAX_BYTES: ClassVar[int] = 16 * 1024 * 1024  # a reply for every cell a service serves
-    MAX_MAP_LEN: ClassVar[int] = 65536
+    MAX_BYTES: ClassVar[int] = LARGE_MAX_BYTES  # a reply for every cell a service serves
+    MAX_MAP_LEN: ClassVar[int] = LARGE_MAX_MAP_LEN
 
     service: str
     cell: str

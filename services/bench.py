@@ -7,7 +7,6 @@ by reason.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import sys
@@ -90,17 +89,6 @@ def bench_replay(
 
 def default_session() -> Path:
     return SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
-
-
-def write_json(result: dict[str, Any], path: Path | None) -> str:
-    """The figures as JSON, with the command, commit and machine that made them under ``provenance``."""
-    from services.provenance import provenance
-
-    text = json.dumps({**result, "provenance": provenance()}, indent=2)
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text + "\n")
-    return text
 
 
 def bench_latency(seconds: float, model: str = "egp", session: Path | None = None) -> dict[str, Any]:

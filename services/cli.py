@@ -174,7 +174,8 @@ def bench_replay(
 ) -> None:
     """Replay a session through the six real processes; print frames/s and per-hop latency."""
     from services.bench import bench_replay as run
-    from services.bench import default_session, write_json
+    from services.bench import default_session
+    from services.provenance import write_json
 
     typer.echo(write_json(run(session or default_session(), pacing, inflight, speed), json_out))
 
@@ -190,7 +191,7 @@ def bench_latency(
 ) -> None:
     """The five processes at real time: per-hop and end-to-end p50/p99/max, deadline misses."""
     from services.bench import bench_latency as run
-    from services.bench import write_json
+    from services.provenance import write_json
 
     typer.echo(write_json(run(seconds, model, session), json_out))
 
@@ -207,7 +208,7 @@ def bench_soak(
 ) -> None:
     """The five processes at real time for minutes: RSS growth per process, e2e p99 drift, misses."""
     from services.bench import bench_soak as run
-    from services.bench import write_json
+    from services.provenance import write_json
 
     typer.echo(write_json(run(minutes, model, session, sample_s), json_out))
 
@@ -218,8 +219,8 @@ def bench_gp(
     horizon_frac: Annotated[float, typer.Option(help="Horizon as a fraction of the window.")] = 0.15,
 ) -> None:
     """The paper's Table 1: time per update and log-likelihood per window, against scikit-learn."""
-    from services.bench import write_json
     from services.predictor.bench_gp import bench, table
+    from services.provenance import write_json
 
     result = bench(horizon_frac=horizon_frac)
     typer.echo(table(result))
@@ -236,8 +237,8 @@ def bench_cells(
     ] = "tracker",
 ) -> None:
     """How many cells one predictor process sustains at 34 Hz with p99 below one frame."""
-    from services.bench import write_json
     from services.predictor.bench_cells import bench
+    from services.provenance import write_json
 
     typer.echo(write_json(bench(seconds, model, stamps), json_out))
 
@@ -303,8 +304,8 @@ def library_cmd(
 ) -> None:
     """Build (or load from the cache) the executor's trajectory library and summarise it."""
     from schemas.scene import DEFAULT_SCENE, load_scene
-    from services.bench import write_json
     from services.executor.library import DEFAULT_CACHE, load_or_build, summary, summary_figures
+    from services.provenance import write_json
 
     library = load_or_build(load_scene(scene or DEFAULT_SCENE), cache or DEFAULT_CACHE)
     typer.echo(summary(library))
@@ -333,7 +334,7 @@ def timeline_cmd(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the timeline here.")] = None,
 ) -> None:
     """When each strategy changes its decided point along one trial (paper §VI-A.2)."""
-    from services.bench import write_json
+    from services.provenance import write_json
     from services.selector.timeline import table, timeline
 
     result = timeline(session, trial, strategy or ["STA", "STB"])
@@ -354,9 +355,9 @@ def predict_eval(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the results here.")] = None,
 ) -> None:
     """The paper's Table 2: RMSE and MAPE at the horizon on recorded sessions."""
-    from services.bench import write_json
     from services.predictor.core import DEFAULT_MODEL, MODELS
     from services.predictor.evaluate import as_json, evaluate, load_trials
+    from services.provenance import write_json
 
     models = model or ["cgp", "egp", "cv", "none"]
     unknown = [m for m in models if m not in MODELS]
@@ -402,7 +403,7 @@ def report_readme(
     readme: Annotated[Path | None, typer.Option(help="The README (default: the repository's).")] = None,
 ) -> None:
     """Regenerate the README's tables and figures from results/bench/*.json and results/eval/."""
-    from services.provenance import REPO
+    from services.stack import REPO
     from services.tools.readme import blocks, differing, render
 
     path = readme or REPO / "README.md"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import json
 import os
 import platform
 import shlex
@@ -11,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
+from services.stack import REPO
 
 
 def _cpu_model() -> str:
@@ -81,3 +82,12 @@ def provenance(argv: list[str] | None = None) -> dict[str, Any]:
         # other work on the machine skews timings: the 1-minute load as the figures were written
         "loadavg_1min": round(os.getloadavg()[0], 2),
     }
+
+
+def write_json(result: dict[str, Any], path: Path | None) -> str:
+    """The figures as JSON, with the command, commit and machine that made them under ``provenance``."""
+    text = json.dumps({**result, "provenance": provenance()}, indent=2)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text + "\n")
+    return text

@@ -24,7 +24,7 @@ from services.evaluation.inprocess import RunResult, ServiceArgs, evaluate
 from services.evaluation.pipeline import run_pipeline
 from services.evaluation.report import write_report
 from services.evaluation.runs import SETTLE_S, build_plan, service_args
-from services.provenance import provenance
+from services.provenance import write_json
 from services.tracker_bridge.plan import ReplayPlan
 from services.tracker_bridge.sessions import SessionFile, bundled_sessions, load_any_session
 
@@ -195,9 +195,8 @@ def run_eval(
         "processes_run": pipeline_metrics is not None,
         "agree": len(plan.runs) - len(differ) if pipeline_metrics is not None else None,
         "timings_s": timings,
-        "provenance": provenance(),
     }
-    (out / "run.json").write_text(json.dumps(run_summary, indent=2) + "\n")
+    write_json(run_summary, out / "run.json")
     result = {"report": str(report), "figures": [str(p) for p in made], "trials": records,
               "agree": not differ, "differences": differ, "timings": timings}  # fmt: skip
     if json_out is not None:

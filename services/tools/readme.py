@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from services.evaluation.report import TABLES, improvements, markdown, table_rows
-from services.provenance import REPO
+from services.stack import REPO
 
 BENCH = Path("results/bench")
 EVAL = Path("results/eval")
@@ -34,6 +34,9 @@ BLOCK = re.compile(
     r"(?P<close><!-- end generated: (?P=name) -->)",
     re.DOTALL,
 )
+
+
+_TEXT = {"session", "strategy", "executor_mode"}  # the columns of trials.csv that are not numbers
 
 
 @dataclass(frozen=True)
@@ -63,9 +66,6 @@ class Source:
     def eval_run(self) -> dict[str, Any]:
         data: dict[str, Any] = json.loads((self.root / EVAL / "run.json").read_text())
         return data
-
-
-_TEXT = {"session", "strategy", "executor_mode"}
 
 
 def made_by(*results: dict[str, Any]) -> str:

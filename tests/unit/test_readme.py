@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from services.provenance import REPO
+from services.stack import REPO
 from services.tools.readme import BENCH, EVAL, RENDERERS, blocks, differing, render
 
 pytestmark = pytest.mark.unit

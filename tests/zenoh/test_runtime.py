@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from types import SimpleNamespace
+from typing import Any
 
 import msgpack
 import pytest
@@ -128,7 +130,7 @@ def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -
 
 
 def test_a_huge_payload_is_refused_by_size_and_the_stream_goes_on(router: str, cell: str) -> None:
-    """A 1M-key map (~11 MB) is counted ``too_large`` without being copied or read; frames go on."""
+    """A 1M-key map (~11 MB) through a real router is counted ``too_large``; frames go on."""
     with node("sub", cell, router) as b, open_session("client", [router]) as raw:
         inbox = Inbox(b)
         key = keys.TRACKER_FRAME.key(cell)
@@ -148,6 +150,30 @@ def test_a_huge_payload_is_refused_by_size_and_the_stream_goes_on(router: str, c
             b.status().last_rejection
         )
         assert handled_s < 0.05, handled_s
+
+
+class _UncopyablePayload:
+    """An oversized payload whose bytes fail the test if anything copies them out."""
+
+    def __len__(self) -> int:
+        return 11_000_000
+
+    def to_bytes(self) -> bytes:
+        raise AssertionError("an oversized payload was copied out of Zenoh before its size was checked")
+
+
+def test_an_oversized_payload_is_refused_before_it_is_copied(
+    router: str, cell: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with node("sub", cell, router) as b:
+        deliveries: list[Callable[[Any, float], None]] = []
+        monkeypatch.setattr(b, "_queue_samples", lambda _key, deliver: deliveries.append(deliver))
+        Inbox(b)
+        sample = SimpleNamespace(
+            key_expr=keys.TRACKER_FRAME.key(cell), payload=_UncopyablePayload(), attachment=None
+        )
+        deliveries[0](sample, time.time())
+        assert b.rejected == {"too_large": 1}, b.rejected
 
 
 def test_status_config_and_liveliness_are_served(router: str, cell: str) -> None:
@@ -212,7 +238,7 @@ def test_each_profile_connects_through_the_router(endpoint: str, cell: str, prof
         Node("pub", settings) as a,
         node("sub", cell, endpoint) as b,
     ):
-        # the router sees the node in the mode its profile is named for, and the node the router
+        # the router sees the node in the mode its profile is named for, and the node sees the router
 
         def modes() -> dict[str, str]:
             return {str(t.zid): str(t.whatami) for t in router.info.transports()}
