@@ -3,27 +3,30 @@ PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
-# PROFILE=secure: TLS router with user/password auth and access control (deploy/secure/).
+# PROFILE=secure: TLS router with user/password auth and access control, with this installation's
+# own certificates (run/certs/, `make certs`) and passwords (run/secrets/, `make credentials`).
+# Either way every listener is on loopback and the watch command is a client (it opens none).
 PROFILE ?= default
+SECRETS := run/secrets
 ifeq ($(PROFILE),secure)
 HF_ENDPOINT ?= tls/127.0.0.1:7448
 SUPERVISOR_CONF := deploy/supervisor/hapticflow-secure.conf
-UP_DEPS := certs
+UP_DEPS := certs credentials
 PROFILE_TAG := $(empty) (secure profile: TLS, user/password, access control)
-WATCH_CONFIG = --mode client --config deploy/secure/observer.json5 --connect $(HF_ENDPOINT)
+WATCH_CONFIG = --mode client --config $(SECRETS)/observer.json5 --connect $(HF_ENDPOINT)
 else ifeq ($(PROFILE),default)
 HF_ENDPOINT ?= tcp/127.0.0.1:7447
 SUPERVISOR_CONF := deploy/supervisor/hapticflow.conf
 UP_DEPS :=
 PROFILE_TAG :=
-WATCH_CONFIG := --connect $(HF_ENDPOINT)
+WATCH_CONFIG = --mode client --config deploy/zenoh/client.json5 --connect $(HF_ENDPOINT)
 else
 $(error PROFILE must be default or secure, not '$(PROFILE)')
 endif
 HF_BRIDGE_ARGS ?= --pacing realtime --loop
 export HF_ENDPOINT HF_BRIDGE_ARGS
 
-.PHONY: install lock library certs up test test-unit eval bench readme lint typecheck schemas sessions clean
+.PHONY: install lock library certs credentials up test test-unit eval bench readme lint typecheck schemas sessions clean
 
 install: $(STAMP)
 
@@ -52,9 +55,20 @@ lock:
 library: $(STAMP)
 	$(BIN)/hapticflow library
 
-# Dev CA + router TLS certificate in run/certs/ (idempotent; openssl required).
+# CA + router TLS certificate in run/certs/ (idempotent; openssl required). HOST=name[,ip,...]
+# adds the router's host names/addresses other hosts connect to (the TLS clients check them).
+HOST ?=
 certs:
-	@deploy/secure/make-certs.sh run/certs
+	@deploy/secure/make-certs.sh run/certs $(HOST)
+
+# This installation's passwords and Zenoh profiles in run/secrets/ (owner-only, ignored by git):
+# keeps the passwords already there. CELLS=cell0,cell1: one identity per service per cell, each
+# allowed its own cell only; CONNECT/LISTEN: the router endpoint clients use / the router binds.
+CELLS ?=
+CONNECT ?= $(if $(filter secure,$(PROFILE)),$(HF_ENDPOINT),tls/127.0.0.1:7448)
+LISTEN ?= $(CONNECT)
+credentials: $(STAMP)
+	@$(BIN)/hapticflow secure credentials --out $(SECRETS) --cells '$(CELLS)' --connect $(CONNECT) --listen $(LISTEN)
 
 up: library $(UP_DEPS)
 	@mkdir -p run/logs run/recordings

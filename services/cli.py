@@ -26,6 +26,8 @@ app.add_typer(sessions_app, name="sessions")
 app.add_typer(bench_app, name="bench")
 report_app = typer.Typer(help="Reports generated from results/.", no_args_is_help=True)
 app.add_typer(report_app, name="report")
+secure_app = typer.Typer(help="The secure profile: credentials and access control.", no_args_is_help=True)
+app.add_typer(secure_app, name="secure")
 
 SERVICES = ("router", "tracker_bridge", "predictor", "selector", "executor", "recorder")
 
@@ -42,8 +44,61 @@ def serve(
     # `kill -USR1 <pid>` prints every thread's stack to the log, even with the main thread stuck
     # in native code: how a service that will not stop is diagnosed before it is killed
     faulthandler.register(signal.SIGUSR1, all_threads=True)
+    from services.runtime.credentials import CredentialsRefused
+
     module = importlib.import_module(f"services.{service}.__main__")
-    module.main(list(ctx.args))
+    try:
+        module.main(list(ctx.args))
+    except CredentialsRefused as refused:
+        typer.echo(f"hapticflow {service}: {refused}", err=True)
+        raise typer.Exit(2) from None
+
+
+def _cell_list(cells: str) -> list[str] | None:
+    return [c.strip() for c in cells.split(",") if c.strip()] or None
+
+
+@secure_app.command("credentials")
+def secure_credentials(
+    out: Annotated[Path, typer.Option(help="Folder for the secrets (owner-only).")] = Path("run/secrets"),
+    cells: Annotated[
+        str,
+        typer.Option(
+            help="Cells served, comma-separated (one identity per service per cell); empty: any cell."
+        ),
+    ] = "",
+    certs: Annotated[
+        str, typer.Option(help="Folder of ca.pem, router.pem, router.key as the profiles name it.")
+    ] = "run/certs",
+    connect: Annotated[
+        str, typer.Option(help="The router endpoint the client profiles connect to.")
+    ] = "tls/127.0.0.1:7448",
+    listen: Annotated[str, typer.Option(help="The router's listen endpoint (TLS).")] = "tls/127.0.0.1:7448",
+    router_connect: Annotated[
+        list[str] | None, typer.Option(help="Another site's router to connect to (repeatable).")
+    ] = None,
+    secrets_path: Annotated[
+        str | None, typer.Option(help="Where the profiles find this folder on the hosts (default: --out).")
+    ] = None,
+    rotate: Annotated[bool, typer.Option(help="New passwords for every identity.")] = False,
+) -> None:
+    """Generate this installation's passwords and every identity's Zenoh profile (`make credentials`)."""
+    from services.tools.credentials import Layout, write_credentials
+
+    layout = Layout(certs=certs, secrets=secrets_path or str(out), connect=connect, listen=listen,
+                    router_connect=tuple(router_connect or ()))  # fmt: skip
+    written = write_credentials(out, layout, _cell_list(cells), rotate=rotate)
+    typer.echo(f"{out}: {', '.join(p.name for p in written)} (owner-only)")
+
+
+@secure_app.command("acl")
+def secure_acl(
+    cells: Annotated[str, typer.Option(help="Cells served, comma-separated; empty: any cell.")] = "",
+) -> None:
+    """Print the router's access control for a cell list (JSON), to review it."""
+    from services.tools.acl import access_control
+
+    typer.echo(json.dumps(access_control(_cell_list(cells)), indent=2))
 
 
 @schemas_app.command("export")
@@ -379,14 +434,20 @@ def status(
     cell: Annotated[str, typer.Option(help="Cell to ask.")] = "cell0",
     service: Annotated[str, typer.Option(help="Service name or *.")] = "*",
     what: Annotated[str, typer.Option(help="status or config.")] = "status",
-    connect: Annotated[str, typer.Option(help="Router endpoint.")] = "tcp/127.0.0.1:7447",
+    connect: Annotated[str | None, typer.Option(help="Router endpoint (default: the profile's).")] = None,
+    zenoh_profile: Annotated[
+        str,
+        typer.Option(
+            "--zenoh", help="Zenoh profile: client, or an identity's json5 (run/secrets/observer.json5)."
+        ),
+    ] = "client",
     timeout: Annotated[float, typer.Option(help="Seconds to wait for replies.")] = 3.0,
 ) -> None:
     """Ask services for their counters (or running settings) and print them as JSON."""
     from schemas.zenoh_cli_decoder import decode_to_dict
     from services.runtime.session import open_session
 
-    with open_session("client", [connect]) as session:
+    with open_session(zenoh_profile, [connect] if connect else [], retry_s=timeout) as session:
         replies = session.get(f"hri/{cell}/{service}/{what}", timeout=timeout)
         for reply in replies:
             if reply.ok is not None:

@@ -7,8 +7,11 @@ import logging
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import zenoh
+
+from services.runtime.credentials import Profile, check
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 PROFILES = DEPLOY / "zenoh"
@@ -36,13 +39,45 @@ def load_config(profile: str | Path, connect: Sequence[str] = (), listen: Sequen
     return config
 
 
+def _get(config: zenoh.Config, key: str) -> Any:
+    return json.loads(config.get_json(key))
+
+
+def checked_profile(config: zenoh.Config, source: Path) -> Profile:
+    """What ``services.runtime.credentials`` checks, read from the config Zenoh will open."""
+    listen = _get(config, "listen/endpoints")
+    mode = str(_get(config, "mode") or "peer")
+    if isinstance(listen, dict):  # per-mode defaults: {"router": [...], "peer": [...]}
+        listen = listen.get(mode, [])
+    dictionary = _get(config, "transport/auth/usrpwd/dictionary_file")
+    user, password = (
+        _get(config, "transport/auth/usrpwd/user"),
+        _get(config, "transport/auth/usrpwd/password"),
+    )
+    return Profile(
+        source=source,
+        mode=mode,
+        listen=tuple(str(e) for e in listen or ()),
+        connect=tuple(str(e) for e in _get(config, "connect/endpoints") or ()),
+        user=None if user is None else str(user),
+        password=None if password is None else str(password),
+        dictionary=None if dictionary is None else Path(str(dictionary)),
+    )
+
+
 def open_session(
     profile: str | Path = "client",
     connect: Sequence[str] = (),
     listen: Sequence[str] = (),
     retry_s: float = 30.0,
 ) -> zenoh.Session:
-    """Open a session, retrying for up to ``retry_s`` while the router is not up yet."""
+    """Open a session, retrying for up to ``retry_s`` while the router is not up yet.
+
+    Refuses (``CredentialsRefused``) a profile with known or exposed credentials, or listening
+    openly off loopback, before anything is opened."""
+    warning = check(checked_profile(load_config(profile, connect, listen), profile_path(profile)))
+    if warning:
+        log.warning("%s", warning)
     deadline = time.monotonic() + retry_s
     delay = 0.05
     while True:

@@ -3,10 +3,15 @@
 Layout (names unique per run, removed in a finalizer even on failure)::
 
     ns hfA<id> ("robot site")            root namespace                 ns hfB<id> ("compute")
-    router  tcp/0.0.0.0:7447             services.tools.relay           predictor, selector
-    tracker_bridge, executor  ◄─veth─► 10.N.M.1 │ 10.N.M.5 ◄─veth─►      --connect tcp/10.N.M.5:7447
+    router  tls/0.0.0.0:7447             services.tools.relay           predictor, selector
+    tracker_bridge, executor  ◄─veth─► 10.N.M.1 │ 10.N.M.5 ◄─veth─►      --connect tls/10.N.M.5:7447
     (--clock wall), recorder             listen .5:7447 → .2:7447
-    (--connect tcp/127.0.0.1:7447)
+    (--connect tls/127.0.0.1:7447)
+
+Everything runs the secure multi-host profile as deploy/multihost/README.md makes it: a router
+certificate for the address site B connects to (``make-certs.sh DIR 10.N.M.5``), this run's
+credentials for the one cell (``hapticflow secure credentials --cells cell0``), each service as
+its own ``<service>@cell0`` identity over TLS, the router's access control per cell.
        10.N.M.2                                                          10.N.M.6
 
 The robot (executor) sits with the router and the recorder, as a robot cell would, so what it does
@@ -33,7 +38,7 @@ published, whatever happened to the link):
   should they be, they are stale);
 - the pipeline reconnects on its own: decisions come again for frames published after the cut,
   by the same processes (none restarted; each still running at the end), the first within 3 s of
-  the link's return (site B's clients use ``deploy/multihost/client.json5``: retry from 0.25 s);
+  the link's return (the generated client profiles retry from 0.25 s);
 - no motion on a stale target: every gap of more than the stale timeout (0.5 s) between the
   executor's consecutive states holds the robot — a ``hold`` event in the gap no later than 0.5 s
   (session time) after the last target, and the next state (its target's) reports the arm
@@ -72,6 +77,7 @@ from schemas.messages import ExecutorEvent, HandPrediction, Message, RobotState,
 from services.recorder.latency import hop_latencies, summarise
 from services.runtime.recording import read_messages
 from services.stack import REPO
+from services.tools.credentials import Layout, write_credentials
 from services.tools.relay import Faults, Relay
 from services.tracker_bridge.sessions import SESSIONS_DIR
 from tests.conftest import wait_until
@@ -87,10 +93,23 @@ SETTLE_S = 1.5
 IN_FLIGHT_S = 0.1  # a frame published this close before the cut may be on the wire when it falls
 AFTER_S = 4.0
 CELL = "cell0"
-# site B's clients: retry every 0.25 s growing to 1 s (Zenoh's default, 1 s doubling to 4 s, makes
-# a 1 s cut cost 1 or 3 s by the race of its first retry with the link's return)
-CLIENT_PROFILE = REPO / "deploy" / "multihost" / "client.json5"
+# the generated client profiles retry every 0.25 s growing to 1 s (Zenoh's default, 1 s doubling
+# to 4 s, makes a 1 s cut cost 1 or 3 s by the race of its first retry with the link's return)
 RECONNECT_S = 3.0  # the first decision after the cut, from the link's return (generous: 2 cores)
+
+
+def secure_deployment(tmp: Path, router_address: str) -> Path:
+    """The router's certificate for ``router_address`` and this run's credentials for ``CELL``."""
+    certs, secrets = tmp / "certs", tmp / "secrets"
+    made = subprocess.run(
+        [str(REPO / "deploy" / "secure" / "make-certs.sh"), str(certs), router_address],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert made.returncode == 0, made.stderr
+    layout = Layout(certs=str(certs), secrets=str(secrets), connect=f"tls/{router_address}:{PORT}",
+                    listen=f"tls/0.0.0.0:{PORT}")  # fmt: skip
+    write_credentials(secrets, layout, [CELL])
+    return secrets
 
 
 def run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess[str]:
@@ -222,19 +241,27 @@ def ms(stats: dict[str, float] | None) -> str:
 def test_pipeline_across_namespaces_survives_delay_stalls_and_a_cut(link: Link, tmp_path: Path) -> None:
     started = time.monotonic()
     recording = tmp_path / "run.mcap"
-    local = ("--connect", f"tcp/127.0.0.1:{PORT}")
-    remote = ("--zenoh", str(CLIENT_PROFILE), "--connect", f"tcp/{link.root_b}:{PORT}")
+    secrets = secure_deployment(tmp_path, link.root_b)
+
+    def local(service: str) -> tuple[str, ...]:
+        return ("--zenoh", str(secrets / f"{service}@{CELL}.json5"), "--connect", f"tls/127.0.0.1:{PORT}")
+
+    def remote(service: str) -> tuple[str, ...]:
+        return ("--zenoh", str(secrets / f"{service}@{CELL}.json5"), "--connect", f"tls/{link.root_b}:{PORT}")
+
     sites = Sites(tmp_path)
     relay = Relay((link.root_b, PORT), (link.a, PORT), Faults(), seed=1)
     try:
-        sites.start(link.ns_a, "router", "--listen", f"tcp/0.0.0.0:{PORT}")
+        sites.start(link.ns_a, "router", "--zenoh", str(secrets / "router.json5"))
         relay.start()
-        sites.start(link.ns_a, "recorder", *local, "--out-file", str(recording), "--flush-s", "0.5")
-        sites.start(link.ns_b, "predictor", *remote)
-        sites.start(link.ns_b, "selector", *remote)
-        sites.start(link.ns_a, "executor", *local, "--clock", "wall")
+        sites.start(link.ns_a, "recorder", *local("recorder"), "--cell", CELL, "--out-file", str(recording),
+                    "--flush-s", "0.5")  # fmt: skip
+        sites.start(link.ns_b, "predictor", *remote("predictor"))
+        sites.start(link.ns_b, "selector", *remote("selector"))
+        sites.start(link.ns_a, "executor", *local("executor"), "--clock", "wall")
         # the bridge waits for every service's liveliness token (through the relay) before replaying
-        sites.start(link.ns_a, "tracker_bridge", *local, "--pacing", "realtime", "--sessions", str(SESSION))
+        sites.start(link.ns_a, "tracker_bridge", *local("tracker_bridge"), "--pacing", "realtime",
+                    "--sessions", str(SESSION))  # fmt: skip
         wait_until(lambda: decisions_after(recording, 0.0) > 0, 90, "the first decision", interval=0.25)
         phases: dict[str, tuple[float, float]] = {}
         t = time.time()

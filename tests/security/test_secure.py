@@ -1,14 +1,16 @@
-"""The secure profile (deploy/secure/) with real processes: TLS, user/password, access control.
+"""The secure profile with real processes: TLS, user/password, access control.
 
 One router and pipeline for the module, on a free TLS port. The certificates are made by
-deploy/secure/make-certs.sh into a temporary folder and the committed json5 profiles are copied
-next to them with their relative paths (run/certs/..., deploy/secure/users.txt) made absolute,
-so this needs neither `make certs` nor a particular working directory.
+deploy/secure/make-certs.sh and the credentials by `hapticflow secure credentials`'s code into a
+temporary folder, with absolute paths, as an installation makes its own; so this needs neither
+`make certs` nor `make credentials` nor a particular working directory.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import secrets
 import shutil
 import subprocess
 import sys
@@ -16,6 +18,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
@@ -25,6 +28,8 @@ from schemas.codec import decode, encode, encoding_for
 from schemas.messages import RobotState, ServiceStatus, TargetDecision
 from services.runtime.session import load_config, open_session
 from services.stack import REPO, Stack, free_endpoint
+from services.tools.acl import ROLES
+from services.tools.credentials import Layout, read_users, write_credentials
 from services.tracker_bridge.core import Sample
 from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from tests.conftest import unique_cell, wait_until
@@ -37,7 +42,6 @@ pytestmark = [
 ]
 
 SECURE = REPO / "deploy" / "secure"
-IDENTITIES = ("router", "tracker_bridge", "predictor", "selector", "executor", "recorder", "observer")
 ZENOH_CLI = str(Path(sys.executable).with_name("zenoh"))
 REAL_SESSION = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
 TRIAL_FRAMES = 102
@@ -67,29 +71,24 @@ class SecureStack:
         self.procs.start(name, service, "--zenoh", str(self.profile(service)), *args)
 
 
-def secure_profiles(tmp: Path) -> Path:
-    """Certificates in ``tmp/certs`` and the deploy/secure profiles rewritten to point at them."""
+def secure_profiles(tmp: Path, endpoint: str, cells: list[str] | None = None) -> Path:
+    """Certificates in ``tmp/certs``, this run's passwords and profiles in ``tmp/secrets``."""
     certs = tmp / "certs"
     made = subprocess.run(
         [str(SECURE / "make-certs.sh"), str(certs)], capture_output=True, text=True, timeout=60
     )
     assert made.returncode == 0, made.stderr
-    profiles = tmp / "profiles"
-    profiles.mkdir()
-    for identity in IDENTITIES:
-        text = (SECURE / f"{identity}.json5").read_text()
-        assert '"run/certs/' in text, identity
-        text = text.replace('"run/certs/', f'"{certs}/')
-        text = text.replace('"deploy/secure/users.txt"', json.dumps(str(SECURE / "users.txt")))
-        (profiles / f"{identity}.json5").write_text(text)
-    return profiles
+    secrets = tmp / "secrets"
+    layout = Layout(certs=str(certs), secrets=str(secrets), connect=endpoint, listen=endpoint)
+    write_credentials(secrets, layout, cells)
+    return secrets
 
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureStack]:
     tmp = tmp_path_factory.mktemp("secure")
-    profiles = secure_profiles(tmp)
     endpoint = free_endpoint().replace("tcp/", "tls/")
+    profiles = secure_profiles(tmp, endpoint)
     with Stack(tmp / "logs") as procs:
         s = SecureStack(procs, profiles, endpoint, tmp / "run.mcap")
         s.start("router", "router", "--listen", endpoint)
@@ -172,7 +171,7 @@ def test_a_session_without_or_with_wrong_credentials_is_refused(stack: SecureSta
     with pytest.raises(zenoh.ZError):
         zenoh.open(anonymous)
     wrong = load_config(stack.profile("selector"), [stack.endpoint])
-    wrong.insert_json5("transport/auth/usrpwd/password", json.dumps("not-the-password"))
+    wrong.insert_json5("transport/auth/usrpwd/password", json.dumps(secrets.token_urlsafe(32)))
     with pytest.raises(zenoh.ZError):
         zenoh.open(wrong)
     plain = load_config("client", [stack.endpoint.replace("tls/", "tcp/")])
@@ -264,7 +263,15 @@ def test_a_short_session_replays_end_to_end_through_the_secure_profile(
     n_frames = 2 * TRIAL_FRAMES
     watch_log = open(tmp_path / "watch.log", "w")
     # the zenoh CLI with the observer's profile, as a person would watch the stack
-    cli = [ZENOH_CLI, "--config", str(stack.profile("observer")), "--connect", stack.endpoint]
+    cli = [
+        ZENOH_CLI,
+        "--mode",
+        "client",
+        "--config",
+        str(stack.profile("observer")),
+        "--connect",
+        stack.endpoint,
+    ]
     watcher = subprocess.Popen(
         [*cli, "subscribe", "-k", "hri/cell0/executor/**", "--decoder", "hapticflow"],
         stdout=watch_log,
@@ -316,3 +323,149 @@ def test_a_short_session_replays_end_to_end_through_the_secure_profile(
         json.loads(line) for line in (tmp_path / "watch.log").read_text().splitlines() if line.startswith("{")
     ]
     assert any(line["key"] == "hri/cell0/executor/state" and "message" in line for line in lines)
+
+
+def test_a_valid_user_with_another_users_password_is_refused(stack: SecureStack) -> None:
+    passwords = read_users(stack.profiles / "users.txt")
+    for user, other in (("selector", "executor"), ("observer", "predictor"), ("executor", "observer")):
+        config = load_config(stack.profile(user), [stack.endpoint])
+        config.insert_json5("transport/auth/usrpwd/password", json.dumps(passwords[other]))
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(config)
+
+
+# every form of key an intruder may put on: concrete, wildcard cell, wildcard stream, everything
+FORGED_FORMS = ("hri/{cell}/{suffix}", "hri/*/{suffix}", "hri/{cell}/*/*", "hri/{cell}/**", "hri/**", "**")
+
+
+def test_no_identity_publishes_announces_or_answers_outside_its_role(stack: SecureStack) -> None:
+    """Each identity puts on every stream in every key form, declares every service's token and a
+    queryable on every service's status: only what its role allows reaches anyone."""
+    cell = unique_cell()
+    suffixes = [s.suffix for s in keys.STREAMS]
+    with stack.session("observer") as witness:
+        seen = Watch(witness, "hri/**")
+        tokens: list[str] = []
+        witness.liveliness().declare_subscriber(
+            f"hri/{cell}/alive/*", lambda s: tokens.append(str(s.key_expr)), history=True
+        )
+        executor_status(witness, cell)  # answered after both declarations: the router has them
+        allowed: set[tuple[str, bytes]] = set()
+        for identity in ("tracker_bridge", "predictor", "selector", "executor", "recorder", "observer"):
+            with stack.session(identity) as intruder:
+                own = set(ROLES[identity].publishes) if identity in ROLES else set()
+                for suffix in suffixes:
+                    for form in FORGED_FORMS:
+                        key = form.format(cell=cell, suffix=suffix)
+                        payload = f"forged by {identity} on {key}".encode()
+                        intruder.put(key, payload)
+                        # its own stream, in this cell or (any-cell identities) with the cell a wildcard
+                        if key in (f"hri/{cell}/{suffix}", f"hri/*/{suffix}") and suffix in own:
+                            allowed.add((key, payload))
+                declared: list[Any] = [
+                    intruder.liveliness().declare_token(keys.liveliness(cell, s)) for s in keys.SERVICES
+                ]
+                queryables = [
+                    intruder.declare_queryable(
+                        keys.status_key(cell, s), lambda q: q.reply(q.key_expr, b"forged status")
+                    )
+                    for s in keys.SERVICES
+                ]
+                time.sleep(0.3)  # the declarations reach the router (or are refused there)
+                for service in keys.SERVICES:
+                    replies = [
+                        r.ok
+                        for r in witness.get(
+                            keys.status_key(cell, service),
+                            timeout=1,
+                            target=zenoh.QueryTarget.ALL,
+                            consolidation=zenoh.ConsolidationMode.NONE,
+                        )
+                        if r.ok
+                    ]
+                    forged = [r for r in replies if r.payload.to_bytes() == b"forged status"]
+                    own_status = identity == service
+                    assert bool(forged) is own_status, (identity, service, len(forged))
+                for entity in [*declared, *queryables]:
+                    entity.undeclare()
+        time.sleep(0.5)
+        with seen.lock:
+            got = {(k, p) for k, p in seen.samples if p.startswith(b"forged by")}
+        assert got == allowed, sorted(got ^ allowed)[:10]
+        own_tokens = {keys.liveliness(cell, s) for s in keys.SERVICES}
+        # each announced its own, and only that (hri/*/alive/...: the stack's executor and recorder
+        # serve every cell)
+        assert {t for t in tokens if not t.startswith("hri/*/")} == own_tokens
+        print(f"{len(allowed)} forged puts delivered (each identity's own streams), "
+              f"{6 * len(suffixes) * len(FORGED_FORMS) - len(allowed)} refused")  # fmt: skip
+
+
+def test_per_cell_identities_act_on_their_own_cell_only(tmp_path: Path) -> None:
+    """A router whose access control is generated for two cells: the selector of one cannot put
+    a target into the other, nor receive the other's frames."""
+    endpoint = free_endpoint().replace("tcp/", "tls/")
+    secrets = secure_profiles(tmp_path, endpoint, cells=["cellA", "cellB"])
+    with Stack(tmp_path / "logs") as procs:
+        procs.start("router", "router", "--zenoh", str(secrets / "router.json5"))
+
+        def session(identity: str) -> zenoh.Session:
+            return open_session(secrets / f"{identity}.json5", [endpoint], retry_s=10)
+
+        with (
+            session("observer") as witness,
+            session("selector@cellA") as selector,
+            session("executor@cellB") as executor_b,
+            session("tracker_bridge@cellB") as bridge_b,
+        ):
+            seen = Watch(witness, "hri/**")
+            frames_at_a_selector: list[str] = []
+            selector.declare_subscriber(
+                "hri/*/tracker/frame", lambda s: frames_at_a_selector.append(str(s.key_expr))
+            )
+            targets_at_b: list[str] = []
+            executor_b.declare_subscriber(
+                "hri/*/selector/target", lambda s: targets_at_b.append(str(s.key_expr))
+            )
+            time.sleep(0.3)
+
+            def sent() -> bool:
+                put_target(selector, target("cellA", 0))
+                put_target(selector, target("cellB", 0))
+                bridge_b.put("hri/cellB/tracker/frame", b"frame of B")
+                return bool(seen.on("hri/cellA/selector/target")) and bool(seen.on("hri/cellB/tracker/frame"))
+
+            wait_until(sent, 20, "the genuine messages", interval=0.2)
+            time.sleep(0.3)
+            assert seen.on("hri/cellB/selector/target") == []  # cell A's selector into cell B: refused
+            assert targets_at_b == []  # nor did cell B's executor get it
+            assert frames_at_a_selector == []  # cell B's frames do not reach cell A's selector
+
+
+def serve(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", "serve", *args],
+        capture_output=True, text=True, timeout=60, cwd=REPO, env={**os.environ, **(env or {})},
+    )  # fmt: skip
+
+
+def test_a_service_refuses_development_credentials_and_open_listeners_in_one_line(tmp_path: Path) -> None:
+    endpoint = free_endpoint().replace("tcp/", "tls/")
+    secrets = secure_profiles(tmp_path, endpoint)
+    dev = tmp_path / "dev-predictor.json5"
+    text = (secrets / "predictor.json5").read_text()
+    password = read_users(secrets / "users.txt")["predictor"]
+    dev.write_text(text.replace(password, "-".join(("dev", "predictor", "pw"))))  # the one once committed
+    dev.chmod(0o600)
+    refused = serve("predictor", "--zenoh", str(dev), "--connect", endpoint)
+    assert refused.returncode == 2, refused.stderr[-2000:]
+    lines = refused.stderr.strip().splitlines()  # the settings it logged, then the one line, no traceback
+    assert "known development default" in lines[-1] and "Traceback" not in refused.stderr, lines
+    # the development switch does not let it off loopback
+    remote = serve(
+        "predictor", "--zenoh", str(dev), "--connect", "tls/192.0.2.1:7448", env={"HF_DEV_CREDENTIALS": "1"}
+    )
+    assert remote.returncode == 2 and "loopback only" in remote.stderr, remote.stderr[-2000:]
+    # a router listening on every interface without TLS and authentication
+    port = free_endpoint().rsplit(":", 1)[1]
+    router = serve("router", "--listen", f"tcp/0.0.0.0:{port}")
+    assert router.returncode == 2 and "off loopback" in router.stderr, router.stderr[-2000:]
