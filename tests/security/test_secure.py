@@ -469,3 +469,14 @@ def test_a_service_refuses_development_credentials_and_open_listeners_in_one_lin
     port = free_endpoint().rsplit(":", 1)[1]
     router = serve("router", "--listen", f"tcp/0.0.0.0:{port}")
     assert router.returncode == 2 and "off loopback" in router.stderr, router.stderr[-2000:]
+
+
+def test_the_status_command_works_with_the_observer_identity(stack: SecureStack) -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "services.cli", "status", "--zenoh", str(stack.profile("observer")),
+         "--connect", stack.endpoint, "--cell", "cell0", "--service", "predictor"],
+        capture_output=True, text=True, timeout=60, cwd=REPO,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    replies = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    assert [r["message"]["service"] for r in replies] == ["predictor"], done.stdout
