@@ -345,11 +345,7 @@ def test_no_identity_publishes_announces_or_answers_outside_its_role(stack: Secu
     suffixes = [s.suffix for s in keys.STREAMS]
     with stack.session("observer") as witness:
         seen = Watch(witness, "hri/**")
-        tokens: list[str] = []
-        witness.liveliness().declare_subscriber(
-            f"hri/{cell}/alive/*", lambda s: tokens.append(str(s.key_expr)), history=True
-        )
-        executor_status(witness, cell)  # answered after both declarations: the router has them
+        executor_status(witness, cell)  # answered after the declaration: the router has it
         allowed: set[tuple[str, bytes]] = set()
         for identity in ("tracker_bridge", "predictor", "selector", "executor", "recorder", "observer"):
             with stack.session(identity) as intruder:
@@ -372,6 +368,14 @@ def test_no_identity_publishes_announces_or_answers_outside_its_role(stack: Secu
                     for s in keys.SERVICES
                 ]
                 time.sleep(0.3)  # the declarations reach the router (or are refused there)
+                alive = {
+                    str(r.ok.key_expr)
+                    for r in witness.liveliness().get(f"hri/{cell}/alive/*", timeout=1)
+                    if r.ok
+                }
+                # its own token only (the stack's executor and recorder serve every cell: hri/*/alive/...)
+                own_token = {keys.liveliness(cell, identity)} if identity in ROLES else set()
+                assert {t for t in alive if not t.startswith("hri/*/")} == own_token, (identity, alive)
                 for service in keys.SERVICES:
                     replies = [
                         r.ok
@@ -392,10 +396,6 @@ def test_no_identity_publishes_announces_or_answers_outside_its_role(stack: Secu
         with seen.lock:
             got = {(k, p) for k, p in seen.samples if p.startswith(b"forged by")}
         assert got == allowed, sorted(got ^ allowed)[:10]
-        own_tokens = {keys.liveliness(cell, s) for s in keys.SERVICES}
-        # each announced its own, and only that (hri/*/alive/...: the stack's executor and recorder
-        # serve every cell)
-        assert {t for t in tokens if not t.startswith("hri/*/")} == own_tokens
         print(f"{len(allowed)} forged puts delivered (each identity's own streams), "
               f"{6 * len(suffixes) * len(FORGED_FORMS) - len(allowed)} refused")  # fmt: skip
 
