@@ -137,11 +137,15 @@ def make_up(
     observer = "client"
     if profile == "secure":
         endpoint, observer = endpoint.replace("tcp/", "tls/"), str(REPO / "run/secrets/observer.json5")
+    recordings = REPO / "run" / "recordings"
+    before = set(recordings.glob("*")) if recordings.exists() else set()
     up = MakeUp(profile, endpoint, tmp_path / "make-up.log")
     try:
         yield up, endpoint, observer
     finally:
         up.stop()
+        for path in set(recordings.glob("*")) - before:  # what this run's recorder wrote
+            path.unlink(missing_ok=True)
 
 
 def test_make_up_and_its_watch_command_listen_on_loopback_only(
