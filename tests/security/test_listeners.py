@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from services.runtime.session import open_session
 from services.stack import REPO, free_endpoint
@@ -119,7 +120,11 @@ class MakeUp:
 
 def services_alive(profile: str, endpoint: str) -> set[str]:
     alive: set[str] = set()
-    with open_session(profile, [endpoint], retry_s=5) as session:
+    try:
+        session = open_session(profile, [endpoint], retry_s=0)
+    except zenoh.ZError:  # the router is not up yet
+        return alive
+    with session:
         for reply in session.liveliness().get("hri/*/alive/*", timeout=2):
             if reply.ok is not None:
                 alive.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
