@@ -1,22 +1,29 @@
 """Selector service: one ``TargetDecision`` per tracker frame (``hapticflow serve selector``).
 
 Strategies that use the prediction pair each frame with the ``HandPrediction`` of the same
-``frame_seq`` (``pairing.py``). In real time a frame waits for its prediction at most
-``deadline_ms``; then, or at once while no predictor's liveliness token is up, it is decided by
-the strategy's no-prediction counterpart (STB→STA, STD→STC, STF→STE, STV→STC), marked as a
-fallback with its reason and counted (deadline misses apart). ``deadline_ms = 0`` waits as long as
-a predictor is alive (acked replays, where every frame must get its prediction).
+``frame_seq`` (``pairing.py``). A frame waits for its prediction at most ``deadline_ms`` in real
+time; ``deadline_ms = 0`` (acked replays, where every frame should get its prediction) waits up to
+``max_wait_ms``; no wait ever exceeds ``pairing.HARD_MAX_WAIT_S`` (10 s), whatever the settings,
+nor lasts once ``max_frames_behind`` newer frames of the cell wait behind it (real time). It
+does not wait at all while no predictor's liveliness token is up for its cell, or while the
+cell's predictor is silent (a token with no predictions behind it: see ``pairing.py``). A
+prediction that came is checked against its frame first (``guards.py``: stamp, frame_seq, reach,
+workspace); one refused is not used. Every frame decided without its prediction is decided by the
+strategy's no-prediction counterpart (STB→STA, STD→STC, STF→STE, STV→STC), marked as a fallback
+with its reason (``core.Fallback``) and counted: ``fallbacks`` and ``deadline_misses`` in the
+status, and per reason in its ``extra`` (``fallback_<reason>``).
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from schemas import keys
 from schemas.messages import HandPrediction, TrackerFrame
@@ -25,8 +32,12 @@ from services.runtime import Node, Received
 from services.runtime.cells import for_cell
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
-from services.selector.core import NEEDS_PREDICTION, STRATEGIES, Inputs, Params, decide_frame
-from services.selector.pairing import Pairing, Ready
+from services.selector.core import NEEDS_PREDICTION, STRATEGIES, Fallback, Inputs, Params, decide_frame
+from services.selector.guards import Reach, Refusal, screened
+from services.selector.pairing import HARD_MAX_WAIT_S, MAX_BEHIND, Pairing, Ready
+
+HARD_MAX_WAIT_MS = HARD_MAX_WAIT_S * 1e3
+REFUSAL_LOG_S = 5.0  # a refused prediction is logged once per reason in this long
 
 
 class SelectorSettings(ServiceSettings):
@@ -43,7 +54,46 @@ class SelectorSettings(ServiceSettings):
         default=Params.commit_r, gt=0, description="STV: commit radius of a sure prediction, m."
     )
     deadline_ms: float = Field(
-        default=20.0, ge=0, description="Wait for a frame's prediction at most this long (0: no limit)."
+        default=20.0,
+        ge=0,
+        le=HARD_MAX_WAIT_MS,
+        description="Real time: wait for a frame's prediction at most this long, ms"
+        " (0: no real-time deadline, wait up to max_wait_ms: acked replays).",
+    )
+    max_wait_ms: float = Field(
+        default=5000.0,
+        gt=0,
+        le=HARD_MAX_WAIT_MS,
+        description="The longest any frame waits for its prediction, ms: deadline_ms = 0 waits this long,"
+        f" at most {HARD_MAX_WAIT_MS:.0f} (an acked evaluation on 2 cores waits up to 0.24 s, over 2 s"
+        " on an overloaded machine).",
+    )
+    max_frames_behind: int = Field(
+        default=MAX_BEHIND,
+        ge=1,
+        le=340,
+        description="A frame waits no longer once this many newer frames of its cell wait behind it"
+        " (16 = 0.47 s at 34 Hz; an acked replay's --inflight must not exceed it).",
+    )
+    max_hand_speed_m_s: float = Field(
+        default=Reach.max_hand_speed_m_s,
+        gt=0,
+        le=10,
+        description="A prediction farther from its frame's hand than this speed × its horizon"
+        " (+0.1 m) is refused, m/s.",
+    )
+    max_horizon_s: float = Field(
+        default=Reach.max_horizon_s,
+        gt=0,
+        le=10,
+        description="A prediction with a longer horizon is refused, s.",
+    )
+    workspace_margin_m: float = Field(
+        default=0.5,
+        ge=0,
+        le=5,
+        description="A predicted hand farther from the person than the farthest interaction point plus this"
+        " is refused, m.",
     )
     cell_strategies: dict[str, str] = Field(
         default_factory=dict,
@@ -58,14 +108,28 @@ class SelectorSettings(ServiceSettings):
             raise ValueError(f"unknown strategies {bad}; known: {sorted(STRATEGIES)}")
         return value
 
+    @model_validator(mode="after")
+    def _wait_bounded(self) -> SelectorSettings:
+        if self.deadline_ms > self.max_wait_ms:
+            raise ValueError(f"deadline_ms {self.deadline_ms} exceeds max_wait_ms {self.max_wait_ms}")
+        return self
+
     def params(self) -> Params:
         return Params(self.r, self.alpha, self.gaze_lambda_max, self.sure_z, self.commit_r)
+
+    def wait_s(self) -> float:
+        """How long a frame waits for its prediction: the deadline, or without one the longest wait."""
+        return (self.deadline_ms or self.max_wait_ms) / 1e3
+
+    def reach(self, scene: Scene) -> Reach:
+        return Reach.for_scene(scene, self.workspace_margin_m, self.max_hand_speed_m_s, self.max_horizon_s)
 
     def strategy_of(self, cell: str) -> str:
         return for_cell(cell, self.cell_strategies, self.strategy)
 
 
 Frame = tuple[TrackerFrame, Received]
+FALLBACKS = tuple(Fallback)  # counted per reason in the status
 
 
 def decision_fields(
@@ -99,9 +163,16 @@ def decision_fields(
     return fields, reasons
 
 
+def arrived(received: Received) -> float:
+    """When ``received`` came (``time.monotonic()``), not when this thread got to it: a stall of the
+    selector itself does not turn a prediction that came in time into a deadline miss."""
+    return time.monotonic() - max(0.0, time.time() - received.recv_wall)
+
+
 def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
     scene = load_scene(settings.scene)
     params = settings.params()
+    reach = settings.reach(scene)
     strategies: dict[str, str] = {}  # cell → its strategy
 
     def strategy(cell: str) -> str:
@@ -111,29 +182,43 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         return name
 
     out = CellPublishers(node, keys.SELECTOR_TARGET)
-    pairing: Pairing[Frame, HandPrediction] = Pairing(settings.deadline_ms / 1e3 or None)
+    pairing: Pairing[Frame, HandPrediction] = Pairing(settings.wait_s(), settings.max_frames_behind)
     alive_tokens: set[str] = set()
+    by_reason: Counter[str] = Counter()
+    refusals_logged: dict[str, tuple[float, int]] = {}  # reason → (last logged, refused since)
+
+    def refused(key: str, refusal: Refusal) -> None:
+        now = time.monotonic()
+        last, since = refusals_logged.get(refusal.reason, (-REFUSAL_LOG_S, 0))
+        if now - last < REFUSAL_LOG_S:
+            refusals_logged[refusal.reason] = (last, since + 1)
+            return
+        more = f" ({since} more since the last report)" if since else ""
+        node.log.warning("prediction refused on %s: %s: %s%s", key, refusal.reason, refusal.detail, more)
+        refusals_logged[refusal.reason] = (now, 0)
 
     def publish(ready: Ready[Frame, HandPrediction]) -> None:
         frame, received = ready.frame
-        fields, reasons = decision_fields(
-            strategy(frame.cell), frame, ready.prediction, ready.missing, scene, params
-        )
-        node.deadline_misses += "deadline" in reasons
+        prediction, missing, refusal = screened(frame, ready.prediction, ready.missing, reach)
+        if refusal is not None:
+            refused(keys.PREDICTOR_HAND.key(frame.cell), refusal)
+        fields, reasons = decision_fields(strategy(frame.cell), frame, prediction, missing, scene, params)
+        node.deadline_misses += Fallback.DEADLINE in reasons
         node.fallbacks += bool(reasons)
+        by_reason.update(r for r in reasons if r in FALLBACKS)
         out.answer(frame, received, **fields)
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
         if strategy(frame.cell) not in NEEDS_PREDICTION:
             publish(Ready(frame.cell, frame.frame_seq, (frame, received), None))
             return
-        for ready in pairing.frame(frame.cell, frame.frame_seq, (frame, received), time.monotonic()):
+        for ready in pairing.frame(frame.cell, frame.frame_seq, (frame, received), arrived(received)):
             publish(ready)
 
-    def on_prediction(prediction: HandPrediction, _received: Received) -> None:
+    def on_prediction(prediction: HandPrediction, received: Received) -> None:
         if strategy(prediction.cell) not in NEEDS_PREDICTION:  # consumed anyway: bad ones are counted
             return
-        for ready in pairing.prediction(prediction.cell, prediction.frame_seq, prediction, time.monotonic()):
+        for ready in pairing.prediction(prediction.cell, prediction.frame_seq, prediction, arrived(received)):
             publish(ready)
 
     def on_predictor(key: str, alive: bool) -> None:
@@ -153,9 +238,21 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
     node.status_extra = lambda: {
         "strategy": settings.strategy if not settings.cell_strategies else "per cell",
         "predictors_alive": len(alive_tokens),
+        "silent_predictor_cells": pairing.silent_cells(),
         "waiting_frames": pairing.waiting(),
+        "wait_ms": pairing.wait_s * 1e3,
+        "longest_paired_wait_ms": pairing.longest_wait_s * 1e3,
         "late_predictions": pairing.late_predictions,
+        "unpaired_predictions": pairing.unpaired_predictions,
+        **{f"fallback_{reason}": by_reason[reason] for reason in FALLBACKS},
     }
+    node.at_close(
+        lambda: node.log.info(
+            "fallbacks %s; longest wait of a paired prediction %.1f ms",
+            {str(reason): n for reason, n in by_reason.items()},
+            pairing.longest_wait_s * 1e3,
+        )
+    )
     node.subscribe(keys.TRACKER_FRAME, on_frame)
     node.subscribe(keys.PREDICTOR_HAND, on_prediction)
     node.subscribe_liveliness(keys.liveliness(settings.cell, "predictor"), on_predictor)

@@ -27,12 +27,25 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from enum import StrEnum
 from typing import Literal
 
 from schemas.messages import PointKind, Vec3
 from schemas.scene import Scene, ScenePoint
 
 Rule = Literal["nn", "gp", "gaze", "safe"]
+
+
+class Fallback(StrEnum):
+    """Why a strategy that needs the frame's prediction decided without it (the first part of a
+    ``TargetDecision.fallback_reason``; the recorder and the status count them by this name)."""
+
+    DEADLINE = "deadline"  # real time: it did not come within ``deadline_ms`` (a deadline miss)
+    NO_PREDICTOR = "no_predictor"  # no predictor's liveliness token for the cell: nothing waited for
+    PREDICTOR_SILENT = "predictor_silent"  # a token, but frames' whole waits went unanswered: not waited for
+    PREDICTION_NOT_VALID = "prediction_not_valid"  # it came, flagged not valid by the predictor
+    STALE_PREDICTION = "stale_prediction"  # it came, but answers another frame (stamp, frame_seq, cell)
+    IMPLAUSIBLE_PREDICTION = "implausible_prediction"  # it came, but no hand could be there (guards.py)
 
 
 @dataclass(frozen=True)
@@ -241,13 +254,13 @@ def decide_frame(
 ) -> tuple[Decision, tuple[str, ...]]:
     """One frame's decision and why it is a fallback (empty: the strategy had its full input).
 
-    ``inputs.predicted`` is None when the frame's prediction is missing or not valid; ``missing``
-    says why it is missing ("deadline", "no_predictor"; None: it came but was not valid).
+    ``inputs.predicted`` is None when the frame's prediction is missing, not valid or refused;
+    ``missing`` says why (a ``Fallback``; None: it came but was not valid).
     """
     decision = get_strategy(strategy)(inputs, scene, params)
     reasons: list[str] = []
     if strategy in NEEDS_PREDICTION and inputs.predicted is None:
-        reasons.append(missing or "prediction_not_valid")
+        reasons.append(missing or Fallback.PREDICTION_NOT_VALID)
     if decision.note is not None:
         reasons.append(decision.note)
     return decision, tuple(reasons)

@@ -51,9 +51,9 @@ def test_frames_leave_in_order_even_when_a_later_prediction_comes_first() -> Non
 
 
 def test_without_a_predictor_nothing_waits_and_waiting_frames_leave_at_once() -> None:
-    pairing = alive_pairing(None)  # no deadline: only liveliness releases
+    pairing = alive_pairing(None)  # no deadline: waits up to HARD_MAX_WAIT_S unless liveliness releases
     pairing.frame("c", 0, "f0", 0.0)
-    assert pairing.tick(100.0) == []
+    assert pairing.tick(1.0) == []
     [ready] = pairing.set_predictor_alive(False, 100.0)
     assert ready.missing == "no_predictor"
     [ready] = pairing.frame("c", 1, "f1", 100.1)
