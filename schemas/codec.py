@@ -1,13 +1,16 @@
 """The one msgpack codec: ``encode`` a model, ``decode`` bytes into a validated model.
 
 Every adapter uses this pair and no core ever does. ``decode`` raises ``DecodeError`` whose
-``reason`` is one of ``REASONS`` and whose message names the offending value.
+``reason`` is one of ``REASONS`` and whose message names the offending value (a preview of it,
+never all of it: an error is logged and kept in status replies).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import msgpack
@@ -18,23 +21,31 @@ REASONS = (
     "undecodable",  # not msgpack at all, or truncated
     "not_a_map",  # msgpack, but not a map of fields
     "non_finite",  # a NaN or an infinity anywhere in the payload
-    "schema",  # a map that violates the model (missing, extra or mistyped fields)
-    "too_large",  # over the model's MAX_BYTES, a map over its MAX_MAP_LEN, or nested too deep
+    "schema",  # a map that violates the model (missing, extra, mistyped or over-long fields)
+    "too_large",  # over the model's MAX_BYTES, a container or string over its cap, or nested too deep
     "wrong_cell",  # a valid message for another cell than the one served
     "duplicate_seq",  # the same seq again from the same publisher
     "out_of_order",  # a seq lower than one already seen
     "unknown_key",  # a key expression that carries no known model
     "handler_error",  # a valid message the service's core failed on (a bug: logged with its traceback)
 )
+MAX_DETAIL = 1024  # characters of a DecodeError's detail; the rest is cut ("…")
 
 M = TypeVar("M", bound=BaseModel)
 
 
+def clip(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, "…" marking a cut."""
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 class DecodeError(ValueError):
-    """A payload that cannot become a message; ``reason`` is one of ``REASONS``."""
+    """A payload that cannot become a message; ``reason`` is one of ``REASONS``, ``detail`` at
+    most ``MAX_DETAIL`` characters."""
 
     def __init__(self, reason: str, detail: str) -> None:
         assert reason in REASONS, reason
+        detail = clip(detail, MAX_DETAIL)
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
         self.detail = detail
@@ -66,21 +77,83 @@ def _preview(payload: bytes, limit: int = 32) -> str:
     return repr(head) + ("…" if len(payload) > limit else "") + f" ({len(payload)} bytes)"
 
 
-# a model's MAX_BYTES / MAX_MAP_LEN (schemas/messages.py), these where it states none
+def preview(value: object, limit: int = 80, depth: int = 2) -> str:
+    """A short repr of a decoded value of any size: its head and its length, never the repr of
+    all of it (a 16 MiB string would take as much again, and a line of the log), containers
+    ``depth`` levels down (a payload may nest 1024 deep)."""
+    if isinstance(value, str | bytes | bytearray):
+        if len(value) <= limit:
+            return repr(value)
+        unit = "characters" if isinstance(value, str) else "bytes"
+        return f"{value[:limit]!r}… ({len(value)} {unit})"
+    if isinstance(value, dict | list | tuple):
+        more = ", …" if len(value) > 4 else ""
+        if depth <= 0 or not value:
+            shown = "…" if value else ""
+        elif isinstance(value, dict):
+            pairs = itertools.islice(value.items(), 4)
+            shown = ", ".join(f"{preview(k, 16, 0)}: {preview(v, 16, depth - 1)}" for k, v in pairs) + more
+        else:
+            shown = ", ".join(preview(item, 16, depth - 1) for item in itertools.islice(value, 4)) + more
+        brackets = "{}" if isinstance(value, dict) else "[]"
+        return f"{type(value).__name__} of {len(value)} {brackets[0]}{shown}{brackets[1]}"
+    return clip(repr(value), limit)
+
+
+# A model's caps (schemas/messages.py states them as ClassVars), these where it states none.
+# Per container, as msgpack's max_*_len: maps and arrays amplify (a 1-byte element becomes an
+# 8-byte slot in a Python list, a map entry ~100 bytes of dict), strings and bins do not.
 DEFAULT_MAX_BYTES = 64 * 1024  # a tracker frame is ~300 bytes
-DEFAULT_MAX_MAP_LEN = 256  # entries in any one map: a model has ~10 fields
-LARGE_MAX_BYTES = 16 * 1024 * 1024  # trial summaries and replies: a long trial, every cell served
-LARGE_MAX_MAP_LEN = 65536
+DEFAULT_MAX_MAP_LEN = 256  # entries in any one map: a model has ~10 fields, a prediction 24 θ
+DEFAULT_MAX_ARRAY_LEN = 64  # items in any one array: a Vec3, 6 joints, a route's via points
+DEFAULT_MAX_STR_LEN = 4096  # bytes of any one str, bin or ext: 1024 characters of text in UTF-8
+# status and config replies: a status names up to 257 keys, each up to 64 KiB (a Zenoh key's most);
+# a reply is decoded only by whoever asked (the CLI, tests), no service
+LARGE_MAX_BYTES = 16 * 1024 * 1024
+# Nesting needs no cap of ours: msgpack's C unpacker has a fixed stack of 1024 levels
+# (StackError past it, too_large here); a summary's fields nest 5 deep (metrics.segments[].via).
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What one payload may hold before it is refused ``too_large``: its bytes, then per container
+    (msgpack's ``max_*_len``), each at most ``max_bytes``."""
+
+    max_bytes: int = DEFAULT_MAX_BYTES
+    max_map_len: int = DEFAULT_MAX_MAP_LEN
+    max_array_len: int = DEFAULT_MAX_ARRAY_LEN
+    max_str_len: int = DEFAULT_MAX_STR_LEN  # also bin and ext: no model has a bytes field
+
+    def unpack_options(self) -> dict[str, int]:
+        cap = self.max_bytes
+        strings = min(self.max_str_len, cap)
+        return {
+            "max_map_len": min(self.max_map_len, cap),
+            "max_array_len": min(self.max_array_len, cap),
+            "max_str_len": strings,
+            "max_bin_len": strings,
+            "max_ext_len": strings,
+        }
+
+
+def limits(model: type[BaseModel]) -> Limits:
+    """``model``'s caps: its ``MAX_BYTES``, ``MAX_MAP_LEN``, ``MAX_ARRAY_LEN`` and ``MAX_STR_LEN``."""
+    return Limits(
+        int(getattr(model, "MAX_BYTES", DEFAULT_MAX_BYTES)),
+        int(getattr(model, "MAX_MAP_LEN", DEFAULT_MAX_MAP_LEN)),
+        int(getattr(model, "MAX_ARRAY_LEN", DEFAULT_MAX_ARRAY_LEN)),
+        int(getattr(model, "MAX_STR_LEN", DEFAULT_MAX_STR_LEN)),
+    )
 
 
 def max_bytes(model: type[BaseModel]) -> int:
     """The largest payload ``model`` is decoded from (its ``MAX_BYTES``)."""
-    return int(getattr(model, "MAX_BYTES", DEFAULT_MAX_BYTES))
+    return limits(model).max_bytes
 
 
 def max_map_len(model: type[BaseModel]) -> int:
     """The longest map ``model``'s payload may hold (its ``MAX_MAP_LEN``)."""
-    return int(getattr(model, "MAX_MAP_LEN", DEFAULT_MAX_MAP_LEN))
+    return limits(model).max_map_len
 
 
 def check_size(size: int, model: type[BaseModel]) -> None:
@@ -90,15 +163,20 @@ def check_size(size: int, model: type[BaseModel]) -> None:
         raise DecodeError("too_large", f"payload of {size} bytes for {model.__name__} (at most {limit})")
 
 
-def unpack(payload: bytes, max_map_len: int = DEFAULT_MAX_MAP_LEN) -> dict[str, Any]:
+DEFAULT_LIMITS = Limits()
+
+
+def unpack(payload: bytes, caps: Limits = DEFAULT_LIMITS) -> dict[str, Any]:
     """msgpack bytes → a plain field map, with the reasons ``undecodable``, ``not_a_map`` and
-    ``too_large`` (a map longer than ``max_map_len``, or deeper than msgpack's stack)."""
+    ``too_large`` (a map, array, string, bin or ext over its cap in ``caps``, or nested deeper
+    than msgpack's stack). A header that claims more than the payload holds is refused from the
+    header: an array or map by its cap, a string or bin as truncated, nothing allocated for it."""
     try:
-        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_map_len=max_map_len)
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, **caps.unpack_options())
     except msgpack.StackError:
         raise DecodeError("too_large", f"nested deeper than msgpack's stack: {_preview(payload)}") from None
     except ValueError as exc:
-        if "exceeds max_" in str(exc):  # msgpack's own limits (map, array, str, bin lengths)
+        if "exceeds max_" in str(exc):  # msgpack's own limits (map, array, str, bin, ext lengths)
             raise DecodeError("too_large", f"{exc} in payload {_preview(payload)}") from None
         raise DecodeError("undecodable", f"{type(exc).__name__} on payload {_preview(payload)}") from None
     except Exception as exc:  # msgpack raises several unrelated types
@@ -109,21 +187,23 @@ def unpack(payload: bytes, max_map_len: int = DEFAULT_MAX_MAP_LEN) -> dict[str, 
 
 
 def _path(loc: tuple[int | str, ...]) -> str:
-    """A pydantic error location as ``hand[1]`` / ``streams.tracker/frame.messages``."""
+    """A pydantic error location as ``hand[1]`` / ``streams.tracker/frame.messages`` (each part
+    cut to 64 characters: a map key is the payload's own)."""
     out = ""
     for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+        out += f"[{part}]" if isinstance(part, int) else (f".{clip(part, 64)}" if out else clip(part, 64))
     return out or "<root>"
 
 
 def decode(payload: bytes, model: type[M]) -> M:
     """Bytes → validated ``model`` instance, or ``DecodeError``."""
+    caps = limits(model)
     check_size(len(payload), model)
-    fields = unpack(payload, max_map_len(model))
+    fields = unpack(payload, caps)
     try:
         return model.model_validate(fields)
     except ValidationError as exc:
-        errors = exc.errors()
+        errors = exc.errors(include_url=False)
         # NaN and infinity are refused by the models (allow_inf_nan=False): name them apart
         non_finite = next((e for e in errors if e["type"] == "finite_number"), None)
         if non_finite is not None:
@@ -131,7 +211,7 @@ def decode(payload: bytes, model: type[M]) -> M:
             raise DecodeError("non_finite", f"field {where} = {non_finite['input']!r}") from None
         first = errors[0]
         where = _path(first["loc"])
-        got = repr(first.get("input"))[:80]
+        got = preview(first.get("input"))
         detail = f"{model.__name__}.{where}: {first['msg']} (got {got}; {exc.error_count()} error(s))"
         raise DecodeError("schema", detail) from None
 
@@ -142,9 +222,13 @@ def encode_attachment(pub_wall: float) -> bytes:
     return data
 
 
+MAX_ATTACHMENT_BYTES = 64  # {"pub_wall": float64} packs to 19 bytes
+
+
 def decode_attachment(raw: bytes | None) -> float | None:
-    """Publication wall time from an attachment, None if absent or malformed."""
-    if not raw:
+    """Publication wall time from an attachment, None if absent, malformed or over
+    ``MAX_ATTACHMENT_BYTES`` (not unpacked: msgpack's own caps are then at most that)."""
+    if not raw or len(raw) > MAX_ATTACHMENT_BYTES:
         return None
     try:
         value = msgpack.unpackb(raw)["pub_wall"]

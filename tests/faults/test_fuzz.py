@@ -1,6 +1,9 @@
 """≥ 10,000 malformed payloads on every key a service subscribes to, while a valid replay runs at
 real time: nothing crashes, every payload is counted with its reason in the services' status, and
-the replay keeps one decision per frame at 34 Hz."""
+the replay keeps one decision per frame at 34 Hz. Besides small mutations, the fuzzer grows
+amplifying payloads (issue 13): wide maps, long strings and bins, deep nesting, long arrays,
+headers that claim up to 4 GB, and a few over a frame's 64 KiB, up to 256 KiB (the megabytes are
+tests/security/test_payloads.py's)."""
 
 from __future__ import annotations
 
@@ -68,6 +71,65 @@ def _set(value: Any, path: tuple[Any, ...], new: Any) -> Any:
     return items
 
 
+def _nest(depth: int, leaf: Any = 0) -> bytes:
+    """``depth`` msgpack arrays one inside the next around ``leaf``."""
+    return b"\x91" * depth + msgpack.packb(leaf)
+
+
+def _length_lie(rng: random.Random) -> bytes:
+    """A msgpack header claiming up to 4 GB (an array, map, str, bin or ext), a few bytes after it,
+    alone or as a field's value."""
+    n = rng.choice([2**32 - 1, 2**31, rng.randrange(65_536, 2**32)]).to_bytes(4, "big")
+    header = rng.choice([b"\xdd", b"\xdf", b"\xdb", b"\xc6", b"\xc9"]) + n
+    body = rng.randbytes(rng.randrange(16))
+    return header + body if rng.random() < 0.5 else b"\x81\xa4hand" + header + body
+
+
+def _size(rng: random.Random, low: int, high: int) -> int:
+    """Log-uniform in [low, high): as many small as large."""
+    return int(low * (high / low) ** rng.random())
+
+
+# (kind, weight); the first five need no valid message to start from
+AMPLIFIERS = (
+    ("wide_map", 2),
+    ("deep", 2),
+    ("long_array", 2),
+    ("length_lie", 2),
+    ("oversize", 1),
+    ("long_str", 2),
+    ("long_bin", 2),
+    ("deep_field", 2),
+)
+
+
+def amplifier(rng: random.Random, template: dict[str, Any] | None) -> tuple[str, bytes]:
+    """A payload that would cost far more decoded than it weighs, or that says it would."""
+    kinds = AMPLIFIERS if template is not None else AMPLIFIERS[:5]
+    kind = rng.choices([k for k, _ in kinds], weights=[w for _, w in kinds])[0]
+    if kind == "wide_map":
+        return kind, msgpack.packb({f"k{i}": i for i in range(_size(rng, 257, 6000))})
+    if kind == "deep":  # alone or as a field's value
+        deep = _nest(_size(rng, 1025, 60_000))
+        return kind, deep if rng.random() < 0.5 else b"\x81\xa4hand" + deep
+    if kind == "long_array":  # of small items, each a byte that becomes an 8-byte slot
+        return kind, msgpack.packb({"hand": [rng.randrange(128)] * _size(rng, 65, 60_000)})
+    if kind == "length_lie":
+        return kind, _length_lie(rng)
+    if kind == "oversize":  # over a frame's 64 KiB: refused by its length (a summary's cap is larger)
+        return kind, msgpack.packb({"session": rng.randbytes(_size(rng, 65_537, 256 * 1024))})
+    assert template is not None
+    fields = dict(template)
+    name = rng.choice(list(fields))
+    if kind == "long_str":  # over the field's max_length, or over msgpack's string cap
+        fields[name] = "é" * _size(rng, 129, 20_000)
+    elif kind == "long_bin":
+        fields[name] = rng.randbytes(_size(rng, 1, 20_000))
+    else:  # a field nested about as deep as msgpack's stack allows (1024): either side of it
+        return kind, b"\x81" + msgpack.packb(name) + _nest(rng.randrange(900, 1100))
+    return kind, msgpack.packb(fields)
+
+
 def _junk(rng: random.Random, depth: int = 0) -> Any:
     kind = rng.randrange(7 if depth < 2 else 5)
     if kind == 0:
@@ -90,6 +152,7 @@ class Fuzzer:
 
     def __init__(self, rng: random.Random, stream: Stream, template: Message | None) -> None:
         self.rng, self.stream = rng, stream
+        self.amplifiers: Counter[str] = Counter()  # the amplifying payloads sent, by kind
         self.template = None if template is None else template.model_dump(mode="json")
         schema = getattr(stream.model, "SCHEMA", "")
         if self.template is not None and schema in MARKER_FIELD:
@@ -99,10 +162,13 @@ class Fuzzer:
         """One payload and its expected reason (``out_of_order``/``wrong_cell`` for valid ones)."""
         rng, t = self.rng, self.template
         while True:
-            kind = rng.choice(["bytes", "truncated", "not_a_map", "schema", "nan", "cell", "order"])
+            kind = rng.choice(["bytes", "truncated", "not_a_map", "schema", "nan", "cell", "order", "large"])
             if t is None and kind in ("truncated", "schema", "nan", "cell", "order"):
-                kind = rng.choice(["bytes", "not_a_map"])
-            if kind == "bytes":
+                kind = rng.choice(["bytes", "not_a_map", "large"])
+            large = kind == "large"
+            if large:
+                kind, payload = amplifier(rng, t)
+            elif kind == "bytes":
                 payload = rng.randbytes(rng.randrange(64))
             elif kind == "truncated":
                 whole = msgpack.packb(t)
@@ -137,6 +203,7 @@ class Fuzzer:
             try:
                 decode(payload, self.stream.model)
             except DecodeError as err:
+                self.amplifiers[kind] += large
                 return payload, err.reason
             if kind in ("cell", "order"):
                 return payload, "wrong_cell" if kind == "cell" else "out_of_order"
@@ -239,6 +306,9 @@ def run(
             time.sleep(0.01)  # bursts of 200: fast, but the replay's frames get their turn
     publish_s = time.time() - started_fuzz
     print(f"\n{PAYLOADS} payloads in {publish_s:.2f} s ({PAYLOADS / publish_s:.0f}/s): {dict(sent)}")
+    amplifiers = sum((f.amplifiers for f in fuzzers.values()), Counter[str]())
+    print(f"amplifying payloads among them: {dict(amplifiers)}")
+    assert all(amplifiers[kind] >= 20 for kind, _ in AMPLIFIERS), amplifiers
     # the window checked below ends 2 s after the last payload: the replay's decisions past its end
     window_end = started_fuzz + publish_s + 2.0
 

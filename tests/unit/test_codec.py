@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+import time
+from typing import Any, ClassVar
 
 import msgpack
 import pytest
@@ -11,7 +12,18 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
-from schemas.codec import DecodeError, decode, encode, encoding_for
+from schemas.codec import (
+    MAX_ATTACHMENT_BYTES,
+    MAX_DETAIL,
+    DecodeError,
+    decode,
+    decode_attachment,
+    encode,
+    encode_attachment,
+    encoding_for,
+    limits,
+    preview,
+)
 from schemas.messages import (
     REPLY_MODELS,
     STREAM_MODELS,
@@ -216,9 +228,143 @@ def test_a_payload_under_the_cap_that_would_amplify_is_refused_as_too_large(
     assert seconds < 0.05 and peak < 5_000_000, (seconds, peak)
 
 
-def test_each_model_states_its_cap_and_a_summary_may_be_large() -> None:
+def test_each_model_states_its_cap_and_a_long_trials_summary_fits_its() -> None:
     for model in (*STREAM_MODELS, *REPLY_MODELS):
         assert getattr(model, "MAX_BYTES", 0) >= 64 * 1024, model
-    frames = [{"t": k / 34, "point": 1 + k % 18, "kind": "interaction", "rule": "nn"} for k in range(20000)]
-    assert len(msgpack.packb(frames)) > 64 * 1024  # a long live trial's timeline is over a frame's cap
-    assert TrialSummary.MAX_BYTES > 10 * len(msgpack.packb(frames))  # 10 min of a decision per frame
+    n = 1000  # ~70 times the most measured (15 changes, 14 segments in a trial)
+    timeline = [{"t": k / 34, "point": 1 + k % 18, "kind": "interaction", "rule": "gaze"} for k in range(n)]
+    span = {"end_t": 1.0, "from_point": 20, "to_point": 11, "via": [21], "outcome": "preempted"}
+    fields = EXAMPLES[7].model_dump(mode="json")
+    fields["metrics"] = {
+        "final_point": 1, "final_from": "metadata", "Td": None, "Tr": None, "Dr": 0.0, "SPd": 0, "SPr": 0,
+        "Dh": None, "timeline": timeline, "segments": [{**span, "start_t": k / 34} for k in range(n)],
+        "min_clearance_m": None, "fallbacks": {"deadline": 1, "no_predictor": 2},
+    }  # fmt: skip
+    summary = TrialSummary.model_validate(fields)
+    assert 64 * 1024 < len(encode(summary)) <= TrialSummary.MAX_BYTES  # over a frame's cap, under its own
+    assert decode(encode(summary), TrialSummary) == summary
+
+
+def _costliest(model: type[BaseModel]) -> tuple[bytes, int]:
+    """Tiny maps ({"a": 0}: 4 bytes, a ~200-byte dict each) nested in arrays as wide as the model
+    allows, as many as its byte cap holds: what its caps let through that costs most to decode."""
+    caps = limits(model)
+    width, unit, maps = min(caps.max_array_len, 1024), b"\x81\xa1a\x00", 1
+    while len(bigger := b"\xdc" + width.to_bytes(2, "big") + unit * width) <= caps.max_bytes - 64:
+        unit, maps = bigger, maps * width
+    count = min(width, (caps.max_bytes - 64) // len(unit))
+    payload = b"\x81\xa4hand\xdc" + count.to_bytes(2, "big") + unit * count
+    assert caps.max_bytes - len(payload) < len(unit) + 64  # it fills the cap
+    return payload, count * maps
+
+
+@pytest.mark.parametrize("model", [TrackerFrame, TrialSummary], ids=lambda m: m.__name__)
+def test_the_costliest_payload_under_a_models_caps_is_cheap_to_refuse(model: type[BaseModel]) -> None:
+    payload, maps = _costliest(model)
+    times = []
+    for _ in range(3):  # the least of three: what it costs, not what else the machine did meanwhile
+        started = time.perf_counter()
+        assert _reason(payload, model).reason in ("schema", "too_large")
+        times.append(time.perf_counter() - started)
+    _, _, peak = _refused(payload, model)
+    cost = f"{min(times) * 1e3:.1f} ms, {peak / 1e6:.1f} MB"
+    print(f"{model.__name__}: {maps} maps in {len(payload)} bytes, {cost}")
+    assert min(times) < 0.05 and peak < 50_000_000, (times, peak)
+
+
+def _frame_with(**fields: Any) -> bytes:
+    return msgpack.packb({**EXAMPLES[0].model_dump(), **fields}, use_bin_type=True)
+
+
+@pytest.mark.parametrize(
+    ("payload", "names"),
+    [
+        (_frame_with(hand=[0] * 20_000), "20000 exceeds max_array_len(64)"),  # 20 KB → 160 KB of slots
+        (_frame_with(session="s" * 5000), "5000 exceeds max_str_len(4096)"),
+        (_frame_with(session=b"s" * 5000), "5000 exceeds max_bin_len(4096)"),
+        (_frame_with(session=msgpack.ExtType(1, b"s" * 5000)), "5001 exceeds max_ext_len(4096)"),
+        # headers that claim more than the payload holds, refused from the header
+        (b"\xdd\xff\xff\xff\xff", "4294967295 exceeds max_array_len(64)"),
+        (b"\xdf\xff\xff\xff\xff", "4294967295 exceeds max_map_len(256)"),
+        (b"\x81\xa1a\xdd\x00\x00\x01\x00", "256 exceeds max_array_len(64)"),  # inside a map
+    ],
+)
+def test_a_container_or_string_over_its_models_cap_is_too_large(payload: bytes, names: str) -> None:
+    err, seconds, peak = _refused(payload)
+    assert err.reason == "too_large" and names in str(err), err
+    assert seconds < 0.05 and peak < 1_000_000, (seconds, peak)
+
+
+@pytest.mark.parametrize("header", [b"\xdb\xff\xff\xff\xff", b"\xc6\xff\xff\xff\xff"], ids=["str32", "bin32"])
+def test_a_string_claiming_4_gb_is_truncated_and_costs_nothing(header: bytes) -> None:
+    err, seconds, peak = _refused(b"\x81\xa1a" + header + b"abc")
+    assert err.reason == "undecodable" and seconds < 0.05 and peak < 100_000, (err, seconds, peak)
+
+
+def test_the_caps_of_a_model_are_its_own() -> None:
+    timeline = [{"t": 0.0, "point": 1, "kind": "interaction", "rule": "nn"}] * 1000
+    fields = EXAMPLES[7].model_dump(mode="json")
+    fields["metrics"] = {
+        "final_point": 1, "final_from": "metadata", "Td": None, "Tr": None, "Dr": 0.0, "SPd": 0, "SPr": 0,
+        "Dh": None, "timeline": timeline, "segments": [], "min_clearance_m": None, "fallbacks": {},
+    }  # fmt: skip
+    summary = decode(msgpack.packb(fields), TrialSummary)  # 1000 detections: a summary may
+    assert summary.metrics is not None and len(summary.metrics.timeline) == 1000
+    assert _reason(msgpack.packb({**HEADER, "hand": timeline})).reason == "too_large"  # a frame may not
+
+
+class Roomy(ServiceConfig):
+    """A model that lets 64 MB through the codec's caps, to test what pydantic's error costs."""
+
+    MAX_BYTES: ClassVar[int] = 64 * 2**20
+    MAX_STR_LEN: ClassVar[int] = 64 * 2**20
+
+
+def test_an_over_long_string_is_named_by_its_path_with_a_preview_not_itself() -> None:
+    payload = msgpack.packb({"service": "x" * 50_000_000, "cell": "c", "settings": {}})
+    err, seconds, peak = _refused(payload, Roomy)
+    assert err.reason == "schema" and "Roomy.service" in str(err) and "(50000000 characters)" in str(err)
+    assert len(str(err)) < 300, str(err)
+    # the decoded string (50 MB) and nothing as large again (its repr, to cut 80 characters of it)
+    assert peak < 60_000_000 and seconds < 0.5, (peak, seconds)
+
+
+def test_an_over_long_string_in_a_frame_is_a_schema_error_with_its_preview() -> None:
+    err = _reason(_frame_with(session="é" * 1500))  # 3000 bytes: under the string cap, over the field's
+    assert err.reason == "schema" and "TrackerFrame.session" in str(err), err
+    assert "at most 128 characters" in str(err) and "(1500 characters)" in str(err) and len(str(err)) < 300
+
+
+def test_a_map_key_in_an_error_path_is_cut() -> None:
+    fields = EXAMPLES[3].model_dump()
+    fields["hyperparameters"] = {"k" * 3000: "not a float"}
+    err = _reason(msgpack.packb(fields), HandPrediction)
+    assert err.reason == "schema" and "hyperparameters." in str(err) and len(str(err)) < 400, err
+
+
+def test_previews_are_short_whatever_the_value() -> None:
+    assert preview("x" * 10**7) == repr("x" * 80) + "… (10000000 characters)"
+    assert preview(b"\x00" * 10**6).endswith("… (1000000 bytes)")
+    assert preview(list(range(10**6))) == "list of 1000000 [0, 1, 2, 3, …]"
+    assert preview({"a": "b" * 100}) == "dict of 1 {'a': " + repr("b" * 16) + "… (100 characters)}"
+    big = "b" * 10**6
+    assert len(preview(dict.fromkeys(map(str, range(10**5)), big))) < 300
+    assert preview(1.5) == "1.5" and preview(None) == "None"
+
+
+@pytest.mark.parametrize("depth", [100, 1000, 1023])
+def test_a_field_nested_as_deep_as_msgpack_allows_is_a_schema_error(depth: int) -> None:
+    payload = b"\x81\xa4hand" + b"\x91" * depth + b"\x00"  # {"hand": [[[…[0]…]]]}
+    err, seconds, _ = _refused(payload)
+    assert err.reason == "schema" and "list of 1 [list of 1 [" in str(err) and len(str(err)) < 1000, err
+    assert seconds < 0.05, seconds
+
+
+def test_an_error_detail_is_cut_to_its_cap() -> None:
+    err = DecodeError("handler_error", "ValueError: " + "x" * 10**6)
+    assert len(err.detail) == MAX_DETAIL and err.detail.endswith("…") and len(str(err)) < MAX_DETAIL + 20
+
+
+def test_an_attachment_over_its_cap_is_not_unpacked() -> None:
+    assert decode_attachment(encode_attachment(1000.5)) == 1000.5
+    assert decode_attachment(msgpack.packb({"pub_wall": 1.0, "x": "y" * MAX_ATTACHMENT_BYTES})) is None

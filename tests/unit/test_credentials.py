@@ -193,3 +193,13 @@ def test_no_tracked_template_listens_on_every_interface_without_tls() -> None:
         and "tcp/0.0.0.0" in path.read_text(errors="replace")
     ]
     assert found == [], found
+
+
+def test_generated_profiles_cap_messages_as_the_default_router_does(tmp_path: Path) -> None:
+    out = tmp_path / "secrets"
+    write_credentials(out, Layout(secrets=str(out)))
+    default = load_config("router")
+    for name in ("router", "executor", "observer"):
+        config = load_config(out / f"{name}.json5")
+        for key in ("transport/link/rx/max_message_size", "transport/shared_memory/enabled"):
+            assert config.get_json(key) == default.get_json(key), (name, key)
