@@ -27,6 +27,9 @@ REASONS = (
     "duplicate_seq",  # the same seq again from the same publisher
     "out_of_order",  # a seq lower than one already seen
     "unknown_key",  # a key expression that carries no known model
+    "seq_jump",  # a seq implausibly far ahead of its publisher's line (services/runtime/seq.py)
+    "other_publisher",  # ahead of a live stream's seq, from another publisher than its owner
+    "cell_limit",  # a new cell while a service serving * holds max_cells, none idle
     "handler_error",  # a valid message the service's core failed on (a bug: logged with its traceback)
 )
 MAX_DETAIL = 1024  # characters of a DecodeError's detail; the rest is cut ("…")

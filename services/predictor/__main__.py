@@ -1,20 +1,27 @@
-"""Predictor service: one ``HandPrediction`` per tracker frame (``hapticflow serve predictor``)."""
+"""Predictor service: one ``HandPrediction`` per tracker frame (``hapticflow serve predictor``).
+
+Serving ``*``, it keeps a window, a model and a publisher per cell for at most ``max_cells`` cells
+(the node refuses more, ``cell_limit``); a cell idle for ``idle_cell_s`` is forgotten: its window
+and model dropped, its publisher with it (if the cell comes back, a new publisher counts from 0
+again, which subscribers see as a new publisher taking the key over).
+"""
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
 
 from schemas import keys
 from schemas.codec import DecodeError
-from schemas.messages import TrackerFrame
+from schemas.messages import HandPrediction, TrackerFrame
 from services.predictor.core import DEFAULT_MODEL, InputError, PredictorCore, Sample, make_model
 from services.runtime import Node, Received
-from services.runtime.service import CellPublishers, serve
+from services.runtime.lineage import lineage
+from services.runtime.service import serve
 from services.runtime.settings import ServiceSettings, settings_config
 
 
@@ -31,9 +38,22 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
     core = PredictorCore(
         lambda: make_model(settings.model, settings.cv_samples), settings.window_s, horizon_s
     )
-    node.status_extra = lambda: {f"faults_{kind}": n for kind, n in core.faults.items()}
-    out = CellPublishers(node, keys.PREDICTOR_HAND)
+
+    def answer(frame: TrackerFrame, received: Received, **fields: Any) -> None:
+        pub = node.cell_publisher(keys.PREDICTOR_HAND, frame.cell)  # forgotten with an idle cell
+        pub.put(HandPrediction(**lineage(frame, received, pub.next_seq()), **fields))
+
+    def extra() -> dict[str, float | int | str]:
+        faults: dict[str, float | int | str] = {f"faults_{kind}": n for kind, n in core.faults.items()}
+        if settings.cell == "*":  # what it holds per cell, bounded by max_cells
+            faults.update(tracks=core.tracks())
+        return faults
+
+    node.status_extra = extra
     pending: list[tuple[TrackerFrame, Received]] = []
+
+    def forget(cell: str) -> None:  # idle for idle_cell_s (serving "*"): its window and model go
+        core.reset(cell)  # (its publisher goes with the cell, see Node.cell_publisher)
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
         if received.restarted:
@@ -42,7 +62,7 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
             # passed the old ones)
             predict_pending()
             core.reset(frame.cell)
-            node.log.warning("cell %s: frames restarted (seq 0 after a higher one): window reset", frame.cell)
+            node.log.warning("cell %s: frames restarted (a new publisher): window reset", frame.cell)
         pending.append((frame, received))
 
     def predict_pending() -> None:
@@ -56,7 +76,7 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
             if isinstance(p, InputError):
                 node.reject(received.key, DecodeError("out_of_order", str(p)))
                 continue
-            out.answer(
+            answer(
                 frame,
                 received,
                 model=core.model_name,
@@ -70,6 +90,7 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
             )
 
     node.subscribe(keys.TRACKER_FRAME, on_frame)
+    node.on_cell_expired(forget)
     return predict_pending
 
 

@@ -235,8 +235,13 @@ class PredictorCore:
         self._tracks: dict[str, _Track] = {}
 
     def reset(self, cell: str) -> None:
-        """Forget ``cell``'s window and model (its frames started again: a restarted tracker)."""
+        """Forget ``cell``'s window and model (its frames started again: a restarted tracker; or
+        the cell went idle and the service lets it go)."""
         self._tracks.pop(cell, None)
+
+    def tracks(self) -> int:
+        """Cells with a window held."""
+        return len(self._tracks)
 
     def step(
         self, cell: str, session: str, trial: int, t: float, hand: Vec3, velocity: Vec3 | None

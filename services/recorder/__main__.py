@@ -13,6 +13,12 @@ process, so one clock on one machine): tracker→predictor = prediction received
 predictor→selector = decision published − prediction published (includes the decision itself);
 selector→executor = decision's state received − decision published; end to end = robot state
 published − frame published.
+
+Bounded: at most ``max_cells`` cells at once (more are rejected by the node, ``cell_limit``, and
+not recorded); a cell idle for ``idle_cell_s`` is forgotten with its open trial, and an open trial
+with no frame for ``trial_idle_s`` is closed as expired (both counted in ``trials_expired`` in the
+status, not summarised). Seq gaps and jumps are counted per key and publisher (``seqbook.py``),
+totals and the most affected publishers in the status; a trial's line names its jumps if any.
 """
 
 from __future__ import annotations
@@ -31,9 +37,10 @@ from schemas.codec import DecodeError
 from schemas.messages import Message, TrialInfo, TrialMetrics, TrialSummary
 from schemas.scene import DEFAULT_SCENE, load_scene
 from services.recorder.core import RecorderCore, TrialBook
+from services.recorder.seqbook import SeqBook
 from services.runtime import Node, Received
 from services.runtime.recording import McapRecording
-from services.runtime.service import CellPublishers, serve
+from services.runtime.service import serve
 from services.runtime.settings import ServiceSettings, settings_config
 
 PER_FRAME = tuple(s.suffix for s in (keys.PREDICTOR_HAND, keys.SELECTOR_TARGET, keys.EXECUTOR_STATE))
@@ -51,6 +58,11 @@ class RecorderSettings(ServiceSettings):
         " flush it (a kill -9 loses nothing received; bulk replays set 1.0 for zstd chunks).",
     )
     trial_grace_s: float = Field(default=2.0, gt=0, description="Wait this long for a trial's last answers.")
+    trial_idle_s: float = Field(
+        default=30.0,
+        gt=0,
+        description="An open trial with no frame for this long is closed as expired (counted, freed).",
+    )
     scene: Path = DEFAULT_SCENE
 
 
@@ -109,15 +121,16 @@ class RunTotals:
         return "\n".join(lines)
 
 
-def trial_line(summary: TrialSummary) -> str:
+def trial_line(summary: TrialSummary, jumps: int = 0) -> str:
     s = summary.streams
     counts = " ".join(f"{k.split('/')[1]}={v.messages}" for k, v in s.items() if k != "tracker/trial")
     gaps = sum(v.seq_gaps for v in s.values())
     rejected = sum(summary.rejected.values())
     route = f"{summary.from_point}->{summary.to_point}" if summary.from_point is not None else "?"
+    jumped = f" (seq jumps {jumps})" if jumps else ""
     line = (
         f"[{summary.cell}] {summary.session} trial {summary.trial} {route}: {summary.frames}/"
-        f"{summary.frames_announced} frames, {counts}, seq gaps {gaps}, rejected {rejected}, "
+        f"{summary.frames_announced} frames, {counts}, seq gaps {gaps}{jumped}, rejected {rejected}, "
         f"{summary.duration_s:.1f} s"
     )
     return line if summary.metrics is None else f"{line}\n    {metrics_text(summary.metrics)}"
@@ -142,6 +155,7 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     recording = McapRecording(path, chunked=settings.flush_s > 0)
     node.log.info("recording to %s", path)
     core = RecorderCore()
+    seqs = SeqBook(max_keys=8 * settings.max_cells)  # a cell's streams, and room to spare
     scene = load_scene(settings.scene)
     interaction = {p.id: p.position for p in scene.interaction}
     safe_ids = frozenset(p.id for p in scene.safe)
@@ -149,9 +163,15 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     trials_path.parent.mkdir(parents=True, exist_ok=True)
     trials_file = open(trials_path, "a", encoding="utf-8")  # closed at shutdown
     totals = RunTotals()
-    summaries = CellPublishers(node, keys.RECORDER_TRIAL)
     last_flush = [time.monotonic()]
-    node.status_extra = lambda: {"recording": str(path), "messages_written": recording.messages}
+    next_sweep = [0.0]
+    node.status_extra = lambda: {
+        "recording": str(path),
+        "messages_written": recording.messages,
+        "open_trials": len(core.open),
+        "trials_expired": core.trials_expired,
+        **seqs.status(),
+    }
 
     def on_message(message: Message, received: Received) -> None:
         recording.write(
@@ -163,10 +183,19 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
         if settings.flush_s == 0:
             recording.flush()
         suffix = keys.parse_key(received.key).suffix
+        step = seqs.add(received.key, received.publisher, message.seq, received.recv_wall)
         if isinstance(message, TrialInfo):
             core.on_trial(message, received.recv_wall)
         elif suffix != keys.RECORDER_TRIAL.suffix:
-            core.on_message(message.cell, suffix, message.seq, message.frame_seq, message)
+            core.on_message(
+                message.cell,
+                suffix,
+                message.seq,
+                message.frame_seq,
+                message,
+                step=step,
+                now=received.recv_wall,
+            )
 
     def on_reject(key: str, err: DecodeError) -> None:
         core.on_rejected(keys.parse_key(key).cell, err.reason)
@@ -175,38 +204,60 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
         fields = core.summary_fields(book, keys.TRACKER_FRAME.suffix)
         cell = book.start.cell
         assert book.end is not None
+        out = node.cell_publisher(keys.RECORDER_TRIAL, cell)  # forgotten with the cell when idle
         summary = TrialSummary(
             cell=cell,
-            seq=summaries.next_seq(cell),
+            seq=out.next_seq(),
             stamp=book.end.stamp,
             frame_seq=book.end.frame_seq,
             recording=str(path),
             metrics=book.metrics(interaction, safe_ids),
             **fields,
         )
-        summaries[cell].put(summary)
+        out.put(summary)
         trials_file.write(summary.model_dump_json() + "\n")
         trials_file.flush()
         if summary.metrics is not None:
             totals.add(summary.metrics)
-        print(trial_line(summary), flush=True)
+        print(trial_line(summary, book.jumps()), flush=True)
 
     def close() -> None:
         trials_file.close()
         if totals.trials:
             print(totals.summary(), flush=True)
 
+    def forget(cell: str) -> None:  # idle for idle_cell_s: the node let it go (and logs how many)
+        core.forget(cell)  # an open trial with it counts as expired
+
+    def expire(now: float) -> None:
+        expired = core.expire_trials(now, settings.trial_idle_s)
+        if expired:
+            named = ", ".join(f"{b.start.cell} trial {b.start.trial}" for b in expired[:5])
+            more = f" and {len(expired) - 5} more" if len(expired) > 5 else ""
+            node.log.warning(
+                "%d open trials expired (no frame for %.0f s): %s%s",
+                len(expired),
+                settings.trial_idle_s,
+                named,
+                more,
+            )
+        seqs.expire(now)
+
     def on_idle() -> None:
         now = time.time()
         for cell in list(core.closing):
             for book in core.due(cell, now, settings.trial_grace_s, PER_FRAME):
                 publish(book)
+        if time.monotonic() >= next_sweep[0]:
+            next_sweep[0] = time.monotonic() + min(1.0, settings.trial_idle_s / 4)
+            expire(now)
         if settings.flush_s > 0 and time.monotonic() - last_flush[0] >= settings.flush_s:  # 0: per message
             recording.flush()
             last_flush[0] = time.monotonic()
 
     node.on_reject = on_reject
-    node.subscribe_all(keys.all_streams(), on_message)
+    node.on_cell_expired(forget)
+    node.subscribe_all(keys.all_streams(node.cell), on_message)  # its cell, or every cell (*)
     node.at_close(recording.close)
     node.at_close(close)
     return on_idle

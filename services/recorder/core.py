@@ -5,6 +5,12 @@ the trial's metrics (``metrics.py``) out when a trial ends. Messages are attribu
 whose frames they descend from (by ``frame_seq``). A closed trial is summarised once every
 per-frame stream has answered its last frame (or after a grace period, so a dead stage cannot
 hold summaries back).
+
+State is bounded: an open trial with no frame for ``trial_idle_s`` is closed as expired
+(``expire_trials``: counted in ``trials_expired``, not summarised, freed), and a cell the service
+forgets (idle, see ``services.runtime.cells``) takes its open trial and bookkeeping with it
+(``forget``). Seq gaps are counted per stream from the verdicts of the runtime's ``SeqGuard``
+(``seqbook.py``) when given: per publisher, a jump beyond ``MAX_SEQ_JUMP`` is a jump, not gaps.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from schemas.messages import (
 )
 from services.recorder.latency import HopClock
 from services.recorder.metrics import DecisionRecord, EventRecord, StateRecord, TrialTrace, trial_metrics
+from services.runtime.seq import MAX_SEQ_JUMP, SeqResult, Verdict
 
 
 @dataclass
@@ -34,14 +41,28 @@ class _StreamBook:
     first_seq: int | None = None
     last_seq: int | None = None
     gaps: int = 0
+    jumps: int = 0  # seqs beyond MAX_SEQ_JUMP: neither gaps nor a new last_seq
 
-    def add(self, seq: int) -> None:
-        if self.last_seq is not None and seq > self.last_seq + 1:
-            self.gaps += seq - self.last_seq - 1
+    def add(self, seq: int, step: SeqResult | None = None) -> None:
+        """Count ``seq``; ``step``: how it continues its publisher's line (else judged here)."""
+        self.messages += 1
         if self.first_seq is None:
             self.first_seq = seq
-        self.last_seq = seq if self.last_seq is None else max(seq, self.last_seq)
-        self.messages += 1
+        last = self.last_seq
+        if step is None:  # by seq alone, as from one publisher
+            if last is not None and seq > last + MAX_SEQ_JUMP:
+                self.jumps += 1
+                return
+            if last is not None and seq > last + 1:
+                self.gaps += seq - last - 1
+            self.last_seq = seq if last is None else max(seq, last)
+            return
+        if step.verdict is Verdict.JUMP:
+            self.jumps += 1
+        elif step.accepted:
+            if last is not None and not step.restarted:
+                self.gaps += step.missing
+            self.last_seq = seq if last is None or step.restarted else max(seq, last)
 
     def stats(self) -> StreamStats:
         return StreamStats(
@@ -59,9 +80,14 @@ class TrialBook:
     end_wall: float | None = None
     trace: TrialTrace | None = None
     hops: HopClock = field(default_factory=HopClock)  # matched by frame_seq at the summary
+    last_frame_wall: float = 0.0  # the cell's last frame while this trial was open
 
     def __post_init__(self) -> None:
         self.trace = TrialTrace(self.start.stamp, self.start.to_point)
+        self.last_frame_wall = self.started_wall
+
+    def jumps(self) -> int:
+        return sum(s.jumps for s in self.streams.values())
 
     def add(self, message: Message) -> None:
         """Feed the trial's trace with what the metrics need of ``message``."""
@@ -121,6 +147,7 @@ class RecorderCore:
         self.open: dict[str, TrialBook] = {}
         self.closing: dict[str, list[TrialBook]] = {}
         self.answered: dict[str, dict[str, int]] = {}  # cell -> stream -> highest frame_seq seen
+        self.trials_expired = 0  # open trials closed for want of frames, or with their cell forgotten
 
     def on_trial(self, info: TrialInfo, wall: float) -> None:
         if info.phase == "start":
@@ -133,16 +160,44 @@ class RecorderCore:
         self.closing.setdefault(info.cell, []).append(book)
 
     def on_message(
-        self, cell: str, suffix: str, seq: int, frame_seq: int, message: Message | None = None
+        self,
+        cell: str,
+        suffix: str,
+        seq: int,
+        frame_seq: int,
+        message: Message | None = None,
+        *,
+        step: SeqResult | None = None,
+        now: float | None = None,
     ) -> None:
+        """Attribute a message to its trial; ``step``: its seq verdict, ``now``: its arrival."""
         seen = self.answered.setdefault(cell, {})
         seen[suffix] = max(frame_seq, seen.get(suffix, frame_seq))
-        for book in [self.open.get(cell), *self.closing.get(cell, [])]:
+        current = self.open.get(cell)
+        if current is not None and now is not None and isinstance(message, TrackerFrame):
+            current.last_frame_wall = now
+        for book in [current, *self.closing.get(cell, [])]:
             if book is not None and book.covers(frame_seq):
-                book.streams.setdefault(suffix, _StreamBook()).add(seq)
+                book.streams.setdefault(suffix, _StreamBook()).add(seq, step)
                 if message is not None:
                     book.add(message)
                 return
+
+    def expire_trials(self, now_wall: float, idle_s: float) -> list[TrialBook]:
+        """Close the open trials with no frame for ``idle_s`` as expired: freed, not summarised."""
+        stale = [cell for cell, book in self.open.items() if now_wall - book.last_frame_wall > idle_s]
+        expired = [self.open.pop(cell) for cell in stale]
+        self.trials_expired += len(expired)
+        return expired
+
+    def forget(self, cell: str) -> bool:
+        """Drop what is kept for ``cell`` (the service let it go: idle); True if a trial was open.
+        Closed trials waiting for their summary stay: ``due`` hands them out within the grace."""
+        self.answered.pop(cell, None)
+        book = self.open.pop(cell, None)
+        if book is not None:
+            self.trials_expired += 1
+        return book is not None
 
     def on_rejected(self, cell: str, reason: str) -> None:
         book = self.open.get(cell)

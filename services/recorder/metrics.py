@@ -24,11 +24,14 @@ import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
-from schemas.messages import Detection, HopLatency, PointKind, SegmentSpan, TrialMetrics, Vec3
+from schemas.messages import MAX_TEXT_LEN, Detection, HopLatency, PointKind, SegmentSpan, TrialMetrics, Vec3
 from services.recorder.latency import HOPS, summarise
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -130,6 +133,30 @@ def hop_summary(samples: Mapping[str, Sequence[float]]) -> dict[str, HopLatency]
     }
 
 
+# what one summary keeps of a trial that other peers' messages made huge (a real one has ~15
+# detections and ~15 segments, 3 fallback reasons): the summary must stay valid and under its
+# 256 KiB cap, whatever a hostile selector or executor published
+KEPT_ENTRIES = 1024
+KEPT_REASONS = 32
+OTHER_REASONS = "<other>"
+
+
+def clipped(entries: list[T]) -> list[T]:
+    """At most ``KEPT_ENTRIES``: the first ones and the last (the final detection, the arrival)."""
+    return entries if len(entries) <= KEPT_ENTRIES else [*entries[: KEPT_ENTRIES - 1], entries[-1]]
+
+
+def reason_counts(reasons: Counter[str]) -> dict[str, int]:
+    """The most frequent ``KEPT_REASONS`` reasons (each cut to the schema's text length), the rest
+    summed under ``OTHER_REASONS``."""
+    kept = dict(reasons.most_common(KEPT_REASONS))
+    rest = sum(reasons.values()) - sum(kept.values())
+    out = {reason[:MAX_TEXT_LEN]: count for reason, count in kept.items()}
+    if rest:
+        out[OTHER_REASONS] = out.get(OTHER_REASONS, 0) + rest
+    return out
+
+
 def trial_metrics(
     trace: TrialTrace, interaction: Mapping[int, Vec3], safe_ids: frozenset[int]
 ) -> TrialMetrics:
@@ -169,10 +196,10 @@ def trial_metrics(
         SPd=len({c.point for c in changes if c.kind == "safe"}),
         SPr=len(passed),
         Dh=float(np.mean([s.human_distance_m for s in served])) if served else None,
-        timeline=changes,
-        segments=spans,
+        timeline=clipped(changes),
+        segments=clipped(spans),
         min_clearance_m=min((s.human_distance_m for s in trace.states), default=None),
-        fallbacks=dict(reasons),
+        fallbacks=reason_counts(reasons),
         deadline_misses=reasons.get("deadline", 0),
         latency=hop_summary(trace.latency_s),
     )

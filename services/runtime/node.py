@@ -3,6 +3,13 @@
 Samples arrive on Zenoh's threads and are queued; ``poll``/``run`` decode and dispatch them on
 the service's own thread, so a core never sees two messages at once and never sees bytes.
 Bad input is dropped, counted per reason and per key, and logged once per burst.
+
+Every put carries Zenoh source info (the publisher's entity global id), which Zenoh does not send
+unless asked: subscribers check ``seq`` per key and publisher with ``SeqGuard`` (``seq.py``), and a
+restart is a new publisher taking a key over, not a seq of 0. A service serving ``*`` holds at
+most ``max_cells`` cells (``CellMap``, ``cells.py``): a message for one more is rejected
+(``cell_limit``); a cell idle for ``idle_cell_s`` is forgotten and the callbacks registered with
+``on_cell_expired`` free what the service kept for it.
 """
 
 from __future__ import annotations
@@ -15,13 +22,15 @@ import time
 from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
+from enum import StrEnum
+from typing import Any, Generic, NoReturn, TypeVar
 
 import zenoh
 from pydantic import BaseModel
 
 from schemas import keys
 from schemas.codec import (
+    MAX_ATTACHMENT_BYTES,
     DecodeError,
     check_size,
     decode,
@@ -32,6 +41,8 @@ from schemas.codec import (
 )
 from schemas.keys import Stream
 from schemas.messages import Message, ServiceConfig, ServiceStatus
+from services.runtime.cells import CellMap
+from services.runtime.seq import MAX_SEQ_JUMP, PublisherId, SeqGuard, SeqResult, Verdict
 from services.runtime.session import open_session
 from services.runtime.settings import ServiceSettings
 
@@ -39,6 +50,36 @@ M = TypeVar("M", bound=Message)
 BURST_S = 5.0
 MAX_REJECTED_KEYS = 256  # keys counted apart in ``rejected_by_key``; the rest under OTHER_KEYS
 OTHER_KEYS = "<other keys>"
+SWEEP_S = 1.0  # idle cells and seq lines are looked for at most this often
+
+
+class RuntimeReason(StrEnum):
+    """The rejections of ``REASONS`` (``schemas/codec.py``) the runtime decides, not the codec."""
+
+    SEQ_JUMP = "seq_jump"  # a seq implausibly far ahead of its line (seq.MAX_SEQ_JUMP)
+    OTHER_PUBLISHER = "other_publisher"  # ahead of a live stream's seq, from another publisher
+    CELL_LIMIT = "cell_limit"  # a new cell while max_cells are held, none idle
+
+
+def publisher_id(sample: zenoh.Sample) -> PublisherId:
+    """``zid/eid`` of the entity that published ``sample`` (None: it sent no source info)."""
+    info = sample.source_info
+    if info is None:
+        return None
+    source = info.source_id
+    return f"{source.zid}/{source.eid}"
+
+
+def seq_rejection(result: SeqResult, seq: int, key: str, publisher: PublisherId) -> DecodeError:
+    detail = f"seq {seq} after {result.against} on {key}"
+    if result.verdict is Verdict.JUMP:
+        return DecodeError(RuntimeReason.SEQ_JUMP, f"{detail} (more than {MAX_SEQ_JUMP} ahead)")
+    if result.verdict is Verdict.OTHER_PUBLISHER:
+        return DecodeError(
+            RuntimeReason.OTHER_PUBLISHER, f"{detail} from {publisher}, while another publishes it"
+        )
+    reason = "duplicate_seq" if result.verdict is Verdict.DUPLICATE else "out_of_order"
+    return DecodeError(reason, detail)
 
 
 @dataclass(frozen=True)
@@ -50,7 +91,10 @@ class Received:
     recv_wall: float
     pub_wall: float | None
     payload: bytes
-    restarted: bool = False  # its publisher started counting again: seq 0 after a higher one
+    # checked seq only: its stream does not continue what came before on the key (a new
+    # publisher took the key over, e.g. a restarted process; or the line re-synced after a jump)
+    restarted: bool = False
+    publisher: PublisherId = None  # the publishing entity, ``zid/eid``, if it sent source info
 
 
 @dataclass
@@ -61,30 +105,83 @@ class _Subscription(Generic[M]):
     served_cell: str
 
 
-class Publisher(Generic[M]):
-    """Publishes ``M`` on one stream of one cell: encodes, stamps the attachment, counts."""
+def _nothing() -> None:
+    return None
 
-    def __init__(self, node: Node, stream: Stream, cell: str) -> None:
+
+class Publisher(Generic[M]):
+    """Publishes ``M`` on one stream of one cell: encodes, stamps the attachment, counts.
+
+    Every put carries Zenoh source info (Zenoh sends none unless given): the publisher's entity
+    global id, new for every publisher and process, is how a subscriber tells a restarted
+    publisher from the same one counting from 0 again (``seq.py``).
+
+    ``declare=False`` (a service serving ``*``, one publisher per cell) publishes from the session
+    instead of declaring a Zenoh publisher on the cell's key: Zenoh keeps a resource for every key
+    a publisher was ever declared on, undeclared or not (measured: ~4 KB per key, never freed),
+    so one declared per cell would grow with every cell ever served; puts leave nothing. Its
+    identity is that of a publisher declared and undeclared at once on the stream's wildcard key
+    (the same key every time, which leaves nothing either).
+    """
+
+    def __init__(self, node: Node, stream: Stream, cell: str, *, declare: bool = True) -> None:
         self._node = node
         self.stream = stream
         self.key = stream.key(cell)
-        self._pub = node.session.declare_publisher(
-            self.key,
-            encoding=zenoh.Encoding(encoding_for(stream.model)),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            reliability=zenoh.Reliability.RELIABLE,
-        )
+        self._encoding = zenoh.Encoding(encoding_for(stream.model))
+        self._declared: zenoh.Publisher | None = None
+        if declare:
+            self._declared = node.session.declare_publisher(
+                self.key,
+                encoding=self._encoding,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+            self.id = self._declared.id
+        else:
+            identity = node.session.declare_publisher(stream.key("*"))
+            self.id = identity.id
+            identity.undeclare()
+        self._sn = 0
+        self._seq = 0  # the header seq of the messages it publishes, if it numbers them (next_seq)
+
+    def next_seq(self) -> int:
+        """The ``seq`` for this publisher's next message: 0, 1, 2 … (per publisher, as the
+        contract says; a new publisher, e.g. for a cell served again, counts from 0)."""
+        seq = self._seq
+        self._seq += 1
+        return seq
+
+    @property
+    def _pub(self) -> zenoh.Publisher:
+        """The declared Zenoh publisher (its matching status tells whether anyone listens)."""
+        assert self._declared is not None, "a publisher made with declare=False"
+        return self._declared
 
     def put(self, message: M) -> None:
         self.put_raw(encode(message))
 
     def put_raw(self, payload: bytes) -> None:
         """Publish already-encoded bytes (a recorded frame replayed as it was stored)."""
-        self._pub.put(payload, attachment=encode_attachment(time.time()))
+        attachment = encode_attachment(time.time())
+        source = zenoh.SourceInfo(self.id, self._sn)
+        if self._declared is not None:
+            self._declared.put(payload, attachment=attachment, source_info=source)
+        else:  # reliable is Zenoh's default; blocking, as the declared ones
+            self._node.session.put(
+                self.key,
+                payload,
+                encoding=self._encoding,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                attachment=attachment,
+                source_info=source,
+            )
+        self._sn += 1
         self._node.count_out(self.stream.suffix)
 
     def undeclare(self) -> None:
-        self._pub.undeclare()
+        if self._declared is not None:
+            self._declared.undeclare()
 
 
 class Node:
@@ -110,7 +207,12 @@ class Node:
         self._inbox: queue.SimpleQueue[tuple[Callable[[zenoh.Sample, float], None], zenoh.Sample, float]] = (
             queue.SimpleQueue()
         )
-        self._last_seq: dict[str, int] = {}
+        self._seq = SeqGuard(max(64, 4 * settings.max_cells))
+        self.cells: CellMap[None] = CellMap(settings.max_cells, settings.idle_cell_s)  # serving "*"
+        self._cell_expired: list[Callable[[str], None]] = []
+        self._cell_publishers: dict[str, dict[str, Publisher[Any]]] = {}  # cell → stream suffix → it
+        self.cells_refused = 0  # messages refused for a cell beyond max_cells
+        self._next_sweep = 0.0
         self._bursts: dict[tuple[str, str], list[float]] = {}
         self._declared: list[Any] = []
         self.log.info("settings %s", settings.model_dump_json())
@@ -138,7 +240,21 @@ class Node:
     # -- publishing ---------------------------------------------------------------------------
 
     def publisher(self, stream: Stream, cell: str | None = None) -> Publisher[Any]:
-        return Publisher(self, stream, cell or self.cell)
+        """A publisher of ``stream`` for ``cell``; serving ``*``, one that declares nothing in
+        Zenoh per cell (see ``Publisher``)."""
+        return Publisher(self, stream, cell or self.cell, declare=self.cell != "*")
+
+    def cell_publisher(self, stream: Stream, cell: str) -> Publisher[Any]:
+        """The publisher of ``stream`` for ``cell``, made on first use and kept while the cell is
+        served: serving ``*``, forgotten with the cell when it goes idle (a cell not held gets a
+        publisher that is not kept), so what a service publishes per cell stays bounded too."""
+        if self.cell == "*" and cell not in self.cells:
+            return self.publisher(stream, cell)
+        by_stream = self._cell_publishers.setdefault(cell, {})
+        pub = by_stream.get(stream.suffix)
+        if pub is None:
+            pub = by_stream[stream.suffix] = self.publisher(stream, cell)
+        return pub
 
     def count_out(self, suffix: str) -> None:
         self.messages_out[suffix] += 1
@@ -206,6 +322,7 @@ class Node:
         try:
             item = self._inbox.get(timeout=timeout) if timeout > 0 else self._inbox.get_nowait()
         except queue.Empty:
+            self._sweep()
             return 0
         while True:
             deliver, sample, recv_wall = item
@@ -214,7 +331,56 @@ class Node:
             try:
                 item = self._inbox.get_nowait()
             except queue.Empty:
+                self._sweep()
                 return handled
+
+    # -- bounded per-cell state ---------------------------------------------------------------
+
+    def on_cell_expired(self, callback: Callable[[str], None]) -> None:
+        """``callback(cell)`` on the service thread when a served cell has been idle ``idle_cell_s``
+        (serving ``*``): forget what is kept for it. Its next message admits it afresh."""
+        self._cell_expired.append(callback)
+
+    def _sweep(self) -> None:
+        now = time.monotonic()
+        if now < self._next_sweep:
+            return
+        self._next_sweep = now + min(SWEEP_S, self.settings.idle_cell_s / 4)
+        self._expire_cells(now)
+        self._seq.expire(time.time())
+
+    def _expire_cells(self, now: float) -> None:
+        expired = self.cells.expire(now)
+        for cell, _ in expired:
+            for pub in self._cell_publishers.pop(cell, {}).values():
+                pub.undeclare()
+            for callback in self._cell_expired:
+                try:
+                    callback(cell)
+                except Exception:  # a core's bug must not stop the service
+                    self.log.exception("forgetting idle cell %s failed", cell)
+        if expired:
+            self.log.info(
+                "%d idle cells forgotten (no message for %.0f s), %d held",
+                len(expired),
+                self.settings.idle_cell_s,
+                len(self.cells),
+            )
+
+    def _admit_cell(self, cell: str, key: str) -> None:
+        now = time.monotonic()
+        if cell not in self.cells and len(self.cells) >= self.cells.max_cells:
+            self._expire_cells(now)  # make room, and let the service forget the idle ones first
+        if not self.cells.admit(cell, now, _nothing):
+            self._refuse_cell(cell, key)
+
+    def _refuse_cell(self, cell: str, key: str) -> NoReturn:
+        self.cells_refused += 1
+        raise DecodeError(
+            RuntimeReason.CELL_LIMIT,
+            f"cell {cell!r} on {key}: {len(self.cells)} cells held (max_cells), none idle"
+            f" {self.settings.idle_cell_s:.0f} s",
+        )
 
     def run(self, on_idle: Callable[[], None] | None = None, tick_s: float = 0.05) -> None:
         """Dispatch until SIGINT/SIGTERM; ``on_idle`` runs at least every ``tick_s``."""
@@ -234,6 +400,8 @@ class Node:
             model = sub.stream.model if sub.stream is not None else parsed.model
             if model is None or not issubclass(model, Message):
                 raise DecodeError("unknown_key", f"no stream is published on key {key}")
+            if sub.served_cell == "*" and not self.cells.has_room(parsed.cell, time.monotonic()):
+                self._refuse_cell(parsed.cell, key)  # before the payload is even decoded
             check_size(len(sample.payload), model)  # before a byte is copied out of Zenoh
             payload = sample.payload.to_bytes()
             message = decode(payload, model)
@@ -242,23 +410,27 @@ class Node:
                 raise DecodeError(
                     "wrong_cell", f"message for cell {message.cell!r} on {key} (serving {sub.served_cell!r})"
                 )
+            if sub.served_cell == "*":
+                self._admit_cell(message.cell, key)
+            publisher = publisher_id(sample)
             restarted = False
             if sub.check_seq:
-                last = self._last_seq.get(key)
-                # seq 0 after a higher one is a restarted publisher, which starts counting again
-                restarted = message.seq == 0 and last is not None and last > 0
-                if last is not None and message.seq <= last and not restarted:
-                    reason = "duplicate_seq" if message.seq == last else "out_of_order"
-                    raise DecodeError(reason, f"seq {message.seq} after {last} on {key}")
-                self._last_seq[key] = message.seq
+                result = self._seq.check(key, publisher, message.seq, recv_wall)
+                if not result.accepted:
+                    raise seq_rejection(result, message.seq, key, publisher)
+                restarted = result.restarted
         except DecodeError as err:
             self.reject(key, err)
             return
         self.messages_in[suffix] += 1
         attachment = sample.attachment
-        pub_wall = decode_attachment(attachment.to_bytes() if attachment is not None else None)
+        # an attachment is copied out of Zenoh only if it can be one (a pub_wall: ~19 bytes)
+        small = attachment is not None and len(attachment) <= MAX_ATTACHMENT_BYTES
+        pub_wall = decode_attachment(attachment.to_bytes() if small and attachment is not None else None)
         try:
-            sub.handler(message, Received(key, message.cell, recv_wall, pub_wall, payload, restarted))
+            sub.handler(
+                message, Received(key, message.cell, recv_wall, pub_wall, payload, restarted, publisher)
+            )
         except Exception as exc:  # a core's bug must not stop the service: count it, log it, go on
             self.log.exception("handler failed on %s seq %s", key, message.seq)
             self.reject(key, DecodeError("handler_error", f"{type(exc).__name__}: {exc}"))
@@ -297,12 +469,24 @@ class Node:
             messages_in=dict(self.messages_in),
             messages_out=dict(self.messages_out),
             rejected=dict(self.rejected),
-            rejected_by_key={k: dict(v) for k, v in self.rejected_by_key.items()},
+            # on a Zenoh thread while the service thread counts: copy the items first (list() is
+            # one C-level pass, atomic under the GIL; a Python loop over the live dict is not)
+            rejected_by_key={k: dict(v) for k, v in list(self.rejected_by_key.items())},
             last_rejection=self.last_rejection,
             fallbacks=self.fallbacks,
             deadline_misses=self.deadline_misses,
-            extra=self.status_extra(),
+            extra={**self._runtime_extra(), **self.status_extra()},
         )
+
+    def _runtime_extra(self) -> dict[str, float | int | str]:
+        if self.cell != "*":
+            return {}
+        return {
+            "cells": len(self.cells),
+            "cells_expired": self.cells.expired,
+            "cells_refused": self.cells_refused,
+            "cell_publishers": len(self._cell_publishers),  # cells with publishers kept
+        }
 
     def _reply(self, query: zenoh.Query, message: BaseModel) -> None:
         query.reply(query.key_expr, encode(message), encoding=zenoh.Encoding(encoding_for(type(message))))

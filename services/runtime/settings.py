@@ -36,10 +36,21 @@ class ServiceSettings(BaseSettings):
         validate_default=True,
     )
 
-    cell: str = Field(default="cell0", pattern=r"^([A-Za-z0-9_\-]+|\*)$", description="Cell served, or *.")
+    cell: str = Field(
+        default="cell0", max_length=128, pattern=r"^([A-Za-z0-9_\-]+|\*)$", description="Cell served, or *."
+    )  # max_length as Message.cell: a longer one would start and fail every publication
     zenoh: str = Field(default="client", description="Zenoh profile name in deploy/zenoh or a json5 path.")
     connect: list[str] = Field(default_factory=list, description="Override the profile's endpoints.")
     log_level: str = "INFO"
+    max_cells: int = Field(
+        default=1024,
+        ge=1,
+        description="Serving *: cells held at once; a message for one more is rejected (cell_limit)"
+        " until a held cell has been idle idle_cell_s.",
+    )
+    idle_cell_s: float = Field(
+        default=30.0, gt=0, description="Serving *: a cell with no message for this long is forgotten."
+    )
 
     @classmethod
     def settings_customise_sources(

@@ -189,3 +189,23 @@ def test_the_run_summary_means_each_metric_over_the_trials_where_it_is_defined()
         "  STA/complete: 1 trials, Td 4.00 Tr - Dr 0.50 SPd 1.00 SPr 0.00 Dh 0.50",
         "  STD/complete: 2 trials, Td 6.00 Tr - Dr 1.50 SPd 1.00 SPr 0.00 Dh 0.50",
     ]
+
+
+def test_a_trial_flooded_by_hostile_decisions_still_makes_a_valid_summary() -> None:
+    """A peer publishing a new point and a new fallback reason on every decision: the metrics keep
+    the first detections and the last, the most frequent reasons and the rest summed, and validate."""
+    from services.recorder.metrics import KEPT_ENTRIES, KEPT_REASONS, OTHER_REASONS
+
+    trace = TrialTrace(100.0, 11)
+    points = sorted(INTERACTION)
+    n = 3 * KEPT_ENTRIES
+    for k in range(n):
+        point = points[k % 2]  # a change on every frame
+        trace.decisions.append(
+            DecisionRecord(100.0 + k * FRAME, point, "interaction", "nn", fallback_reason=f"forged {k}")  # type: ignore[arg-type]
+        )
+    metrics = trial_metrics(trace, INTERACTION, SAFE)
+    assert len(metrics.timeline) == KEPT_ENTRIES
+    assert metrics.timeline[-1].t == pytest.approx((n - 1) * FRAME)  # the final detection is kept
+    assert len(metrics.fallbacks) == KEPT_REASONS + 1
+    assert sum(metrics.fallbacks.values()) == n and metrics.fallbacks[OTHER_REASONS] == n - KEPT_REASONS

@@ -109,9 +109,7 @@ def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -
         inbox.wait_rejected("out_of_order")
         raw.put(key, encode(frame(cell, 6)))
         inbox.wait(2, "the stream to go on after bad input")
-        raw.put(key, encode(frame(cell, 0)))  # a restarted publisher counts from 0 again
-        inbox.wait(3, "a restarted publisher's first frame")
-        assert [(m.seq, r.restarted) for m, r in inbox.items] == [(5, False), (6, False), (0, True)]
+        assert [(m.seq, r.restarted) for m, r in inbox.items] == [(5, False), (6, False)]
         status = b.status()
         assert status.rejected == {
             r: 1
@@ -137,7 +135,12 @@ def test_a_huge_payload_is_refused_by_size_and_the_stream_goes_on(router: str, c
         wait_until(lambda: matching(raw.declare_publisher(key)), 5, "subscriber")
         raw.put(key, encode(frame(cell, 1)))
         inbox.wait(1)
-        raw.put(key, msgpack.packb({str(k): k for k in range(1_000_000)}))
+        # BLOCK: ~180 fragments, which the default (drop) may lose on a loaded machine
+        raw.put(
+            key,
+            msgpack.packb({str(k): k for k in range(1_000_000)}),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         raw.put(key, encode(frame(cell, 2)))
         # both arrive before they are handled, so one poll times the refusal and the frame after it
         wait_until(lambda: b._inbox.qsize() >= 2, 10, "the huge payload and the next frame queued")
@@ -150,6 +153,81 @@ def test_a_huge_payload_is_refused_by_size_and_the_stream_goes_on(router: str, c
             b.status().last_rejection
         )
         assert handled_s < 0.05, handled_s
+
+
+def test_each_put_names_its_publisher(router: str, cell: str) -> None:
+    """Zenoh sends no source info by default; the runtime's publishers attach their entity id."""
+    with (
+        node("pub", cell, router) as a,
+        node("sub", cell, router) as b,
+        open_session("client", [router]) as raw,
+    ):
+        inbox = Inbox(b)
+        pub = a.publisher(keys.TRACKER_FRAME)
+        wait_until(lambda: matching(pub._pub), 5, "a matching subscriber")
+        pub.put(frame(cell, 0))
+        inbox.wait(1)
+        time.sleep(0.6)  # once the first publisher is silent, another may take the key over
+        raw.put(pub.key, encode(frame(cell, 1)))  # a plain session put: no source info
+        inbox.wait(2)
+        assert [(r.publisher, r.restarted) for _, r in inbox.items] == [
+            (f"{pub.id.zid}/{pub.id.eid}", False),
+            (None, True),
+        ]
+        other = a.publisher(keys.TRACKER_FRAME)  # another publisher of the same session
+        assert (other.id.zid, other.id.eid) != (pub.id.zid, pub.id.eid)
+        other.undeclare()
+
+
+def test_a_huge_seq_is_refused_and_the_stream_goes_on(router: str, cell: str) -> None:
+    """Issue 13: a valid frame with seq 2^64-1 once blocked its key until the publisher restarted."""
+    with (
+        node("pub", cell, router) as a,
+        node("sub", cell, router) as b,
+        open_session("client", [router]) as raw,
+    ):
+        inbox = Inbox(b)
+        pub = a.publisher(keys.TRACKER_FRAME)
+        wait_until(lambda: matching(pub._pub), 5, "a matching subscriber")
+        for k in range(5):
+            pub.put(frame(cell, k))
+        inbox.wait(5)
+        huge = encode(frame(cell, 2**64 - 1))
+        raw.put(pub.key, huge)  # from another publisher
+        raw.put(pub.key, huge, source_info=zenoh.SourceInfo(pub.id, 99))  # claiming the real one's id
+        inbox.wait_rejected("seq_jump", 2)
+        for k in range(5, 10):
+            pub.put(frame(cell, k))
+        inbox.wait(10, "the real stream after the jumps")
+        assert [m.seq for m, _ in inbox.items] == list(range(10))
+        assert b.rejected == {"seq_jump": 2}, b.rejected
+
+
+def test_a_restart_is_a_new_publisher_not_a_seq_of_zero(router: str, cell: str) -> None:
+    with (
+        node("pub", cell, router) as a,
+        node("sub", cell, router) as b,
+        open_session("client", [router]) as raw,
+    ):
+        inbox = Inbox(b)
+        pub = a.publisher(keys.TRACKER_FRAME)
+        wait_until(lambda: matching(pub._pub), 5, "a matching subscriber")
+        for k in range(5):
+            pub.put(frame(cell, k))
+        inbox.wait(5)
+        raw.put(pub.key, encode(frame(cell, 0)), source_info=zenoh.SourceInfo(pub.id, 5))  # same id
+        inbox.wait_rejected("out_of_order", 1)
+        with node("pub2", cell, router) as c:  # a restarted process: a new publisher, from 0
+            restarted = c.publisher(keys.TRACKER_FRAME)
+            wait_until(lambda: matching(restarted._pub), 5, "a matching subscriber")
+            restarted.put(frame(cell, 0))  # while the first one is live: it cannot cut in
+            inbox.wait_rejected("out_of_order", 2)
+            time.sleep(0.6)  # the first one silent (seq.TAKEOVER_S = 0.5 s): the key is free
+            restarted.put(frame(cell, 0))
+            restarted.put(frame(cell, 1))
+            inbox.wait(7, "the restarted publisher's frames")
+        assert [(m.seq, r.restarted) for m, r in inbox.items][4:] == [(4, False), (0, True), (1, False)]
+        assert b.rejected == {"out_of_order": 2}, b.rejected
 
 
 class _UncopyablePayload:
