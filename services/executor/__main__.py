@@ -5,7 +5,9 @@ run: ``hapticflow library``, cached per scene); ``"kinematic"``: the straight-li
 time, a cell whose targets stop is held once its last target is older than the timeout, even if no
 further target comes. A process serving ``*`` can run cells in different modes: ``cell_modes``
 maps cell-name patterns (fnmatch, first match wins) to a mode, e.g. on the command line
-``--cell-modes '{"*-preempt-*": "preempt"}'``; other cells take ``mode``.
+``--cell-modes '{"*-preempt-*": "preempt"}'``; other cells take ``mode``. Serving ``*``, a cell idle
+for ``idle_cell_s`` is forgotten: its robot stopped if it still moves, then dropped with its
+pybullet worlds; a new target for it starts a new robot where that target is.
 """
 
 from __future__ import annotations
@@ -26,10 +28,11 @@ from schemas.messages import TargetDecision
 from schemas.scene import DEFAULT_SCENE, Scene, load_scene
 from services.executor.core import Event, KinematicExecutor, RobotSnapshot
 from services.executor.library import DEFAULT_CACHE, Library, Limits, load_or_build
+from services.executor.robot import return_freed_memory
 from services.executor.ur5_core import UR5Executor
 from services.runtime import Node, Received
 from services.runtime.cells import for_cell
-from services.runtime.service import CellPublishers, serve
+from services.runtime.service import answer, serve
 from services.runtime.settings import ServiceSettings, settings_config
 
 Mode = Literal["complete", "preempt"]
@@ -143,8 +146,7 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
     # wall time its worlds are freed) until its last target is ``idle_release_s`` old
     running: set[str] = set()
     releases: list[tuple[float, str, float]] = []  # heap of (release wall time, cell, its target's)
-    states = CellPublishers(node, keys.EXECUTOR_STATE)
-    events = CellPublishers(node, keys.EXECUTOR_EVENT)
+    freed = [False]  # worlds were released since the freed memory was last given back
 
     def close_robots() -> None:
         for robot in robots.values():
@@ -158,7 +160,7 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
 
     def publish_events(target: TargetDecision, received: Received, happened: tuple[Event, ...]) -> None:
         for event in happened:
-            events.answer(target, received, **event_fields(event))
+            answer(node, keys.EXECUTOR_EVENT, target, received, **event_fields(event))
 
     def on_target(target: TargetDecision, received: Received) -> None:
         robot = robots.get(target.cell)
@@ -188,7 +190,7 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
         if isinstance(robot, UR5Executor):
             running.add(target.cell)
         publish_events(target, received, snap.events)
-        states.answer(target, received, **state_fields(robot, snap))
+        answer(node, keys.EXECUTOR_STATE, target, received, **state_fields(robot, snap))
 
     def on_idle() -> None:
         """Between targets, in ``wall`` mode: run the arms' control loops up to now (session time
@@ -211,10 +213,32 @@ def build(node: Node, settings: ExecutorSettings) -> Callable[[], None] | None:
         now_wall = time.monotonic()
         while releases and releases[0][0] <= now_wall:
             _, cell, wall = heapq.heappop(releases)
-            robot = robots[cell]
+            held, kept = robots.get(cell), last.get(cell)  # none: the cell was forgotten since
             # only if no target came since it was held (a newer one re-queues it when it holds)
-            if cell not in running and last[cell][2] == wall and isinstance(robot, UR5Executor):
-                robot.release_geometry()
+            if cell not in running and kept is not None and kept[2] == wall and isinstance(held, UR5Executor):
+                held.release_geometry()
+                freed[0] = True
+        if freed[0]:  # once per batch of released worlds
+            return_freed_memory()
+            freed[0] = False
+
+    def forget(cell: str) -> None:
+        """Idle for ``idle_cell_s`` (serving ``*``): the cell's robot is brought to rest where it
+        is, if it still moves, and dropped with its simulation worlds and last target (its
+        publishers go with the cell); a new target for the cell starts a new robot."""
+        robot = robots.pop(cell, None)
+        last.pop(cell, None)
+        running.discard(cell)  # its ``releases`` entries are skipped when they come up
+        if robot is None:
+            return
+        if robot.stop():
+            node.log.info("cell %s forgotten while its robot moved: stopped it first", cell)
+        if isinstance(robot, UR5Executor):
+            robot.close()
+            freed[0] = True  # given back on the next idle call
+
+    node.status_extra = lambda: {"robots": len(robots)} if settings.cell == "*" else {}
+    node.on_cell_expired(forget)
 
     node.subscribe(keys.SELECTOR_TARGET, on_target)
     return on_idle

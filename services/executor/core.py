@@ -65,6 +65,13 @@ class KinematicExecutor:
         if self.last_stamp is not None:
             self.last_stamp = stamp - self.stale_timeout_s - 1e-6
 
+    def stop(self) -> bool:
+        """Stop where the prop is and hold (a cell let go): whether it was moving."""
+        moving = self.segment is not None
+        self.segment = None
+        self.holding = self.prop is not None
+        return moving
+
     def step(self, stamp: float, target: int, now_stamp: float | None = None) -> RobotSnapshot:
         goal = self.scene.point(target).position
         events: list[Event] = []

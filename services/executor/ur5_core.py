@@ -181,6 +181,16 @@ class UR5Executor:
         self.holding = True
         return (Event("hold", self.at_point, self.latest, "target stale: holding", self.clock),)
 
+    def stop(self) -> bool:
+        """Bring the arm to rest where it is and hold (a cell let go): whether it was moving."""
+        if self.robot is None:
+            return False
+        moving = self.segment is not None
+        self._halt()
+        self.holding = True
+        self.preempt_to = None
+        return moving
+
     def release_geometry(self) -> None:
         """Free the simulation worlds (an idle robot's memory); the next geometry query makes them
         again, the arm where it was, so everything after is as if they had never been freed. The

@@ -15,24 +15,26 @@ from services.runtime.settings import ServiceSettings, parse_settings
 S = TypeVar("S", bound=ServiceSettings)
 
 
+def answer(node: Node, stream: Stream, source: Message, received: Received, **fields: Any) -> None:
+    """Publish ``stream``'s message for ``source`` (a message of its cell the node took): its
+    lineage header plus ``fields``, from the cell's ``node.cell_publisher``, so a service serving
+    ``*`` keeps a publisher and its seq only while it holds the cell (both go with an idle cell;
+    if the cell comes back, a new publisher counts from 0)."""
+    pub = node.cell_publisher(stream, source.cell)
+    pub.put(stream.model(**lineage(source, received, pub.next_seq()), **fields))
+
+
 class CellPublishers:
-    """One publisher per cell for a stream, declared on first use (for wildcard services)."""
+    """One publisher per cell for a stream, declared on first use, for a service that is the source
+    of its cells (the tracker bridge replaying a plan: one set per plan, its cells the plan's): they
+    are kept as long as this object, whether or not the node holds the cell (a publisher must not
+    change under a cell's stream while it runs). A service answering the cells it receives uses
+    ``answer`` (``node.cell_publisher``), which forgets them with an idle cell."""
 
     def __init__(self, node: Node, stream: Stream) -> None:
         self._node = node
         self._stream = stream
         self._by_cell: dict[str, Publisher[Any]] = {}
-        self._seq: dict[str, int] = {}
-
-    def next_seq(self, cell: str) -> int:
-        seq = self._seq.get(cell, 0)
-        self._seq[cell] = seq + 1
-        return seq
-
-    def answer(self, source: Message, received: Received, **fields: Any) -> None:
-        """Publish this stream's message for ``source``: its lineage header plus ``fields``."""
-        header = lineage(source, received, self.next_seq(source.cell))
-        self[source.cell].put(self._stream.model(**header, **fields))
 
     def __getitem__(self, cell: str) -> Publisher[Any]:
         pub = self._by_cell.get(cell)

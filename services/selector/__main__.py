@@ -12,6 +12,10 @@ workspace); one refused is not used. Every frame decided without its prediction 
 strategy's no-prediction counterpart (STB→STA, STD→STC, STF→STE, STV→STC), marked as a fallback
 with its reason (``core.Fallback``) and counted: ``fallbacks`` and ``deadline_misses`` in the
 status, and per reason in its ``extra`` (``fallback_<reason>``).
+
+Serving ``*``, a cell idle for ``idle_cell_s`` is forgotten (``Node.on_cell_expired``): its
+pairing state, strategy and publisher go; if it comes back its targets count from seq 0 again
+from a new publisher.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from schemas.messages import HandPrediction, TrackerFrame
 from schemas.scene import DEFAULT_SCENE, Scene, load_scene
 from services.runtime import Node, Received
 from services.runtime.cells import for_cell
-from services.runtime.service import CellPublishers, serve
+from services.runtime.service import answer, serve
 from services.runtime.settings import ServiceSettings, settings_config
 from services.selector.core import NEEDS_PREDICTION, STRATEGIES, Fallback, Inputs, Params, decide_frame
 from services.selector.guards import Reach, Refusal, screened
@@ -181,7 +185,6 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
             name = strategies[cell] = settings.strategy_of(cell)
         return name
 
-    out = CellPublishers(node, keys.SELECTOR_TARGET)
     pairing: Pairing[Frame, HandPrediction] = Pairing(settings.wait_s(), settings.max_frames_behind)
     alive_tokens: set[str] = set()
     by_reason: Counter[str] = Counter()
@@ -206,7 +209,7 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         node.deadline_misses += Fallback.DEADLINE in reasons
         node.fallbacks += bool(reasons)
         by_reason.update(r for r in reasons if r in FALLBACKS)
-        out.answer(frame, received, **fields)
+        answer(node, keys.SELECTOR_TARGET, frame, received, **fields)  # its publisher goes with the cell
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
         if strategy(frame.cell) not in NEEDS_PREDICTION:
@@ -235,11 +238,23 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         for ready in pairing.tick(time.monotonic()):
             publish(ready)
 
+    def forget(cell: str) -> None:
+        """Idle for ``idle_cell_s`` (serving ``*``): what is kept for the cell goes (its frames
+        still waiting, if any, are decided first, without their predictions)."""
+        for ready in pairing.forget(cell, time.monotonic()):
+            publish(ready)
+        strategies.pop(cell, None)  # after publish, which looks it up
+
     node.status_extra = lambda: {
         "strategy": settings.strategy if not settings.cell_strategies else "per cell",
         "predictors_alive": len(alive_tokens),
         "silent_predictor_cells": pairing.silent_cells(),
         "waiting_frames": pairing.waiting(),
+        **(
+            {"pairing_cells": pairing.cells(), "strategy_cells": len(strategies)}
+            if settings.cell == "*"
+            else {}
+        ),
         "wait_ms": pairing.wait_s * 1e3,
         "longest_paired_wait_ms": pairing.longest_wait_s * 1e3,
         "late_predictions": pairing.late_predictions,
@@ -256,6 +271,7 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
     node.subscribe(keys.TRACKER_FRAME, on_frame)
     node.subscribe(keys.PREDICTOR_HAND, on_prediction)
     node.subscribe_liveliness(keys.liveliness(settings.cell, "predictor"), on_predictor)
+    node.on_cell_expired(forget)
     return on_idle
 
 

@@ -159,6 +159,18 @@ class Pairing(Generic[F, P]):
             kept.pop(cell, None)
         return out
 
+    def cells(self) -> int:
+        """Cells anything is kept for (bounded by the cells served; ``forget`` lets one go)."""
+        kept = (
+            self._waiting,
+            self._early,
+            self._decided_up_to,
+            self._newest_frame,
+            self._heard,
+            self._unanswered,
+        )
+        return len(set().union(*kept))
+
     def waiting(self) -> int:
         return sum(len(q) for q in self._waiting.values())
 

@@ -202,7 +202,7 @@ def test_a_trial_flooded_by_hostile_decisions_still_makes_a_valid_summary() -> N
     for k in range(n):
         point = points[k % 2]  # a change on every frame
         trace.decisions.append(
-            DecisionRecord(100.0 + k * FRAME, point, "interaction", "nn", fallback_reason=f"forged {k}")  # type: ignore[arg-type]
+            DecisionRecord(100.0 + k * FRAME, point, "interaction", "nn", fallback_reason=f"forged {k}")
         )
     metrics = trial_metrics(trace, INTERACTION, SAFE)
     assert len(metrics.timeline) == KEPT_ENTRIES

@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from services.selector.core import Fallback
 from services.selector.pairing import Pairing, Ready
 
 pytestmark = pytest.mark.unit
@@ -117,3 +118,32 @@ def test_a_cell_no_live_predictor_serves_does_not_wait() -> None:
     assert ready.missing == "no_predictor"
     pairing.set_predicted_cells(frozenset({"*"}), 0.1)  # a wildcard predictor serves b too
     assert pairing.frame("b", 1, "b1", 0.1) == []
+
+
+def test_forget_releases_the_waiting_frames_and_drops_everything_kept_for_the_cell() -> None:
+    pairing = alive_pairing(1.0)
+    for k in range(3):  # a silent cell: its _unanswered kept
+        pairing.frame("s", k, f"s{k}", 0.0)
+    pairing.tick(1.0)
+    assert pairing.silent("s")
+    pairing.frame("c", 0, "f0", 10.0)
+    pairing.prediction("c", 0, "p0", 10.001)  # decided: _decided_up_to, _newest_frame, _heard
+    pairing.frame("c", 1, "f1", 10.01)
+    pairing.frame("c", 2, "f2", 10.02)
+    pairing.prediction("c", 5, "p5", 10.03)  # early, its frame not come
+    pairing.frame("other", 0, "o0", 10.0)
+    assert pairing.cells() == 3
+    released = pairing.forget("c", 10.5)
+    assert [(r.frame, r.prediction, r.missing) for r in released] == [
+        ("f1", None, Fallback.NO_PREDICTOR),
+        ("f2", None, Fallback.NO_PREDICTOR),
+    ]
+    assert released[0].waited_s == pytest.approx(0.49)
+    assert pairing.forget("s", 10.5) == [] and not pairing.silent("s")
+    assert pairing.cells() == 1 and pairing.waiting() == 1  # "other" untouched
+    assert pairing.forget("never-seen", 10.5) == []
+    # the cell comes back as new: seq 0 waits for its own prediction, not the old early one
+    assert pairing.frame("c", 0, "g0", 11.0) == []
+    [ready] = pairing.prediction("c", 0, "q0", 11.001)
+    assert (ready.frame, ready.prediction) == ("g0", "q0")
+    assert pairing.frame("c", 5, "g5", 11.01) == []  # the forgotten early p5 is not paired with it

@@ -132,6 +132,12 @@ class _FakeNode:
     def publisher(self, stream: Any, cell: str | None = None) -> Any:
         return types.SimpleNamespace(put=self.published.append)
 
+    def cell_publisher(self, stream: Any, cell: str) -> Any:
+        return types.SimpleNamespace(put=self.published.append, next_seq=lambda: len(self.published))
+
+    def on_cell_expired(self, callback: Any) -> None:
+        pass
+
 
 def _target(cell: str, seq: int, stamp: float, point: int) -> tuple[TargetDecision, Received]:
     message = TargetDecision(
