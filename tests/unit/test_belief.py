@@ -1,0 +1,98 @@
+"""The goal belief: a distribution always, rising on a straight reach, following a change of mind,
+unbroken by bad inputs."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from services.predictor.belief import GoalBelief, Prediction
+
+pytestmark = pytest.mark.unit
+
+POINTS = [(1.0, 0.0, 0.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.5), (-0.4, 0.2, 0.1)]
+DT = 1 / 34
+SPEED = 0.6  # m/s, a calm reach
+
+
+def reach(
+    belief: GoalBelief, start: np.ndarray, goal: np.ndarray, t0: float, frames: int
+) -> list[np.ndarray]:
+    out = []
+    direction = (goal - start) / np.linalg.norm(goal - start)
+    for k in range(frames):
+        out.append(belief.update(t0 + k * DT, tuple(start + direction * SPEED * k * DT)).copy())
+    return out
+
+
+def test_a_resting_hand_is_not_reaching() -> None:
+    belief = GoalBelief(POINTS)
+    for k in range(68):
+        belief.update(k * DT, (0.0, 0.0, 0.0))
+    assert belief.most_probable() is None and belief.rest > 0.5
+
+
+def test_a_straight_reach_makes_its_point_rise_monotonically_after_onset() -> None:
+    belief = GoalBelief(POINTS)
+    history = reach(belief, np.zeros(3), np.array(POINTS[1]), 0.0, 20)
+    goal = [h[1] for h in history[1:]]
+    assert all(b > a for a, b in itertools.pairwise(goal)), goal
+    assert belief.most_probable() == 1 and goal[-1] > 0.9
+
+
+def test_a_change_of_mind_is_followed_within_ten_frames() -> None:
+    belief = GoalBelief(POINTS)
+    # a long first reach: without switching the evidence for it would take ~25 frames to undo
+    first = reach(belief, np.zeros(3), np.array(POINTS[0]), 0.0, 30)
+    assert int(np.argmax(first[-1])) == 0
+    turned_at = np.array([SPEED * 29 * DT, 0.0, 0.0])
+    after = reach(belief, turned_at, np.array(POINTS[2]), 30 * DT, 11)
+    leader = [int(np.argmax(p)) for p in after]
+    assert 2 in leader[:10], leader  # the new point leads within 10 frames (0.3 s)
+    assert leader[-1] == 2
+
+
+@given(
+    hand=st.tuples(*[st.floats(allow_nan=True, allow_infinity=True, width=32)] * 3),
+    gaze=st.one_of(st.none(), st.tuples(*[st.floats(allow_nan=True, allow_infinity=True, width=32)] * 3)),
+    stamp=st.floats(allow_nan=True, allow_infinity=True),
+)
+def test_bad_or_missing_inputs_leave_a_valid_belief(
+    hand: tuple[float, float, float], gaze: tuple[float, float, float] | None, stamp: float
+) -> None:
+    belief = GoalBelief(POINTS)
+    reach(belief, np.zeros(3), np.array(POINTS[3]), 0.0, 5)
+    broken = Prediction(mean=(math.nan, 0.0, 0.0), variance=(-1.0, 0.0, math.inf), horizon_s=0.0)
+    for probabilities in (
+        belief.update(stamp, hand, broken, head=(0.0, 0.0, 0.0), gaze=gaze),
+        belief.update(1.0, (0.0, 0.0, 0.0), None, head=None, gaze=gaze),
+        belief.update(0.5, (0.1, 0.1, 0.1)),  # out of order: ignored
+    ):
+        assert np.all(np.isfinite(probabilities)) and np.all(probabilities > 0)
+        assert probabilities.sum() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_a_confident_prediction_towards_a_point_raises_it_sooner() -> None:
+    plain, predicted = GoalBelief(POINTS), GoalBelief(POINTS)
+    start, goal = np.zeros(3), np.array(POINTS[2])
+    for k in range(4):
+        hand = tuple(start + (goal - start) * 0.02 * k)
+        ahead = tuple(start + (goal - start) * (0.02 * k + 0.2))
+        plain.update(k * DT, hand)
+        predicted.update(k * DT, hand, Prediction(mean=ahead, variance=(1e-4,) * 3, horizon_s=0.3))
+    assert predicted.probabilities[2] > plain.probabilities[2]
+
+
+def test_gaze_on_a_point_raises_it() -> None:
+    looked, blind = GoalBelief(POINTS), GoalBelief(POINTS)
+    head = (0.0, 0.0, 0.0)
+    for k in range(5):
+        looked.update(k * DT, (0.0, 0.0, 0.0), head=head, gaze=(0.0, 1.0, 0.0))
+        blind.update(k * DT, (0.0, 0.0, 0.0))
+    assert looked.probabilities[1] > blind.probabilities[1]
+    assert looked.probabilities[1] == max(looked.probabilities[:-1])
