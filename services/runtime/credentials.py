@@ -20,7 +20,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
+from services.stack import REPO
+
 IGNORED = REPO / "run"  # the one folder of the checkout git ignores for secrets (.gitignore)
 DEV_SWITCH = "HF_DEV_CREDENTIALS"
 MIN_PASSWORD_LEN = 16

@@ -424,9 +424,13 @@ class Node:
             return
         self.messages_in[suffix] += 1
         attachment = sample.attachment
-        # an attachment is copied out of Zenoh only if it can be one (a pub_wall: ~19 bytes)
-        small = attachment is not None and len(attachment) <= MAX_ATTACHMENT_BYTES
-        pub_wall = decode_attachment(attachment.to_bytes() if small and attachment is not None else None)
+        # copied out of Zenoh only if it can be one (a pub_wall: ~19 bytes)
+        raw = (
+            attachment.to_bytes()
+            if attachment is not None and len(attachment) <= MAX_ATTACHMENT_BYTES
+            else None
+        )
+        pub_wall = decode_attachment(raw)
         try:
             sub.handler(
                 message, Received(key, message.cell, recv_wall, pub_wall, payload, restarted, publisher)

@@ -45,7 +45,6 @@ ROLES: dict[str, Role] = {
     ),
     "recorder": Role((keys.RECORDER_TRIAL.suffix,), ("**",)),
 }
-assert set(ROLES) == set(keys.SERVICES)
 
 
 def identity(service: str, cell: str) -> str:

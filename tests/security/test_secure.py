@@ -27,7 +27,7 @@ from schemas import keys
 from schemas.codec import decode, encode, encoding_for
 from schemas.messages import RobotState, ServiceStatus, TargetDecision
 from services.runtime.session import load_config, open_session
-from services.stack import REPO, Stack, free_endpoint
+from services.stack import HAPTICFLOW, REPO, Stack, free_endpoint
 from services.tools.acl import ROLES
 from services.tools.credentials import Layout, read_users, write_credentials
 from services.tracker_bridge.core import Sample
@@ -443,7 +443,7 @@ def test_per_cell_identities_act_on_their_own_cell_only(tmp_path: Path) -> None:
 
 def serve(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "services.cli", "serve", *args],
+        [*HAPTICFLOW, "serve", *args],
         capture_output=True, text=True, timeout=60, cwd=REPO, env={**os.environ, **(env or {})},
     )  # fmt: skip
 
@@ -473,7 +473,7 @@ def test_a_service_refuses_development_credentials_and_open_listeners_in_one_lin
 
 def test_the_status_command_works_with_the_observer_identity(stack: SecureStack) -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "services.cli", "status", "--zenoh", str(stack.profile("observer")),
+        [*HAPTICFLOW, "status", "--zenoh", str(stack.profile("observer")),
          "--connect", stack.endpoint, "--cell", "cell0", "--service", "predictor"],
         capture_output=True, text=True, timeout=60, cwd=REPO,
     )  # fmt: skip

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from schemas import keys
 from services.runtime.credentials import (
     DEV_SWITCH,
     KNOWN_DEV_DIGESTS,
@@ -72,6 +73,10 @@ def test_every_generated_profile_opens_in_zenoh_and_passes_the_guard(tmp_path: P
             assert found.listen == () and found.mode == "client"
     router = checked_profile(load_config(out / "router.json5"), out / "router.json5")
     assert router.dictionary == out / "users.txt" and router.listen == ("tls/127.0.0.1:7448",)
+
+
+def test_the_acl_has_a_role_for_every_service() -> None:
+    assert set(acl.ROLES) == set(keys.SERVICES)
 
 
 def test_the_acl_names_one_cell_per_identity() -> None:
