@@ -35,10 +35,15 @@ class BeliefParams:
     beta: float = 60.0  # 1/m: log-likelihood per metre of progress towards a point
     switch_per_s: float = 0.6  # rate of a change of mind (any state to any other)
     rest_speed_m_s: float = 0.1  # a hand slower than about half this is "not reaching"
-    beta_prediction: float = 30.0  # 1/m, for the progress the prediction foresees
+    # 1/m, for the progress the prediction foresees: 0, as intent-eval measured best (10, 30 worse)
+    beta_prediction: float = 0.0
     prediction_sigma_m: float = 0.05  # a prediction this uncertain (per axis) counts half
     gaze_kappa_rad: float = 0.2  # the gaze ray's angular spread around its target
     gaze_weight: float = 0.3  # per frame: gaze is a hint, not a measurement
+    near_sigma_m: float = 0.05  # a hand at rest this far from a point is as likely there as not
+    near_weight: float = 0.2  # per frame
+    near_tau_s: float = 0.5  # a moving hand's reach of the nearness term grows by speed x this
+    smoothing: float = 0.3  # of the hand's speed (an exponential average per frame)
     floor: float = 1e-9  # no state's probability falls below this
 
 
@@ -69,6 +74,9 @@ class GoalBelief:
         self.probabilities: Array = np.full(self.states, 1.0 / self.states)
         self._hand: Array | None = None
         self._stamp: float | None = None
+        self._velocity: Array = np.zeros(3)
+        self._origin: int | None = None  # the point the hand last rested at
+        self._peak = 0.0  # the hand's top speed since it last rested
 
     @property
     def rest(self) -> float:
@@ -100,9 +108,24 @@ class GoalBelief:
         log_l = np.zeros(self.states)
         to_points = np.linalg.norm(self.points - x, axis=1)
         progress = np.linalg.norm(self.points - self._hand, axis=1) - to_points
-        moved = float(np.linalg.norm(x - self._hand))
         log_l[:-1] += p.beta * progress
-        log_l[-1] += p.beta * (p.rest_speed_m_s * dt - moved)
+        velocity = (x - self._hand) / max(dt, 1e-3)
+        self._velocity += p.smoothing * (velocity - self._velocity)
+        speed = float(np.linalg.norm(self._velocity))
+        log_l[-1] += p.beta * dt * (p.rest_speed_m_s - speed)
+        resting = speed < p.rest_speed_m_s
+        self._peak = speed if resting else max(self._peak, speed)
+        nearest = int(np.argmin(to_points))
+        if resting and to_points[nearest] < 2 * p.near_sigma_m:
+            self._origin = nearest
+        if p.near_weight > 0:
+            # a hand slowing down stops within about speed x near_tau: near a point, it is at it
+            # or about to be; one speeding up says nothing of where it stops
+            slowing = 1.0 if resting else 1.0 - speed / self._peak
+            sigma = p.near_sigma_m + speed * p.near_tau_s
+            near = -0.5 * (to_points / sigma) ** 2
+            log_l[:-1] += p.near_weight * slowing * near
+            log_l[-1] += p.near_weight * slowing * float(near.max())  # at rest by a point: either
         if (
             prediction is not None
             and prediction.valid
@@ -124,9 +147,13 @@ class GoalBelief:
                 rays = self.points - np.asarray(head, dtype=float)
                 cos = rays @ (direction / norm) / np.maximum(np.linalg.norm(rays, axis=1), 1e-9)
                 angle = np.arccos(np.clip(cos, -1.0, 1.0))
-                gaze_l = -0.5 * (angle / p.gaze_kappa_rad) ** 2
-                log_l[:-1] += p.gaze_weight * gaze_l
-                log_l[-1] += p.gaze_weight * float(np.mean(gaze_l))
+                looked_at = int(np.argmin(angle))
+                # eyes on the point the hand rests at, or last rested at, watch where it comes
+                # from, not where it goes (they stay there until the saccade to the goal)
+                if looked_at != self._origin:
+                    gaze_l = -0.5 * (angle / p.gaze_kappa_rad) ** 2
+                    log_l[:-1] += p.gaze_weight * gaze_l
+                    log_l[-1] += p.gaze_weight * float(np.mean(gaze_l))
         posterior = np.log(self.probabilities) + log_l
         posterior = np.exp(posterior - posterior.max())
         posterior /= posterior.sum()

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from services.predictor.belief import GoalBelief, Prediction
+from services.predictor.belief import BeliefParams, GoalBelief, Prediction
 
 pytestmark = pytest.mark.unit
 
@@ -78,7 +78,9 @@ def test_bad_or_missing_inputs_leave_a_valid_belief(
 
 
 def test_a_confident_prediction_towards_a_point_raises_it_sooner() -> None:
-    plain, predicted = GoalBelief(POINTS), GoalBelief(POINTS)
+    # the default weighs the prediction 0 (intent-eval measured it best); the term is there to use
+    weighed = BeliefParams(beta_prediction=30.0)
+    plain, predicted = GoalBelief(POINTS, weighed), GoalBelief(POINTS, weighed)
     start, goal = np.zeros(3), np.array(POINTS[2])
     for k in range(4):
         hand = tuple(start + (goal - start) * 0.02 * k)
@@ -96,3 +98,30 @@ def test_gaze_on_a_point_raises_it() -> None:
         blind.update(k * DT, (0.0, 0.0, 0.0))
     assert looked.probabilities[1] > blind.probabilities[1]
     assert looked.probabilities[1] == max(looked.probabilities[:-1])
+
+
+def test_eyes_lingering_on_the_start_point_do_not_hold_the_belief_there() -> None:
+    """Eyes stay on where the hand comes from until the saccade: no evidence for that point."""
+    start = np.array(POINTS[3])
+    looking, blind = GoalBelief(POINTS), GoalBelief(POINTS)
+    head = np.array((0.0, 0.0, 1.0))
+    at_start = tuple((start - head) / np.linalg.norm(start - head))
+    for k in range(34):  # at rest on point 3, eyes on it
+        looking.update(k * DT, tuple(start), head=tuple(head), gaze=at_start)
+        blind.update(k * DT, tuple(start))
+    direction = (np.array(POINTS[1]) - start) / np.linalg.norm(np.array(POINTS[1]) - start)
+    for k in range(34, 44):  # leaving towards point 1, eyes still on point 3
+        hand = tuple(start + direction * SPEED * (k - 33) * DT)
+        looking.update(k * DT, hand, head=tuple(head), gaze=at_start)
+        blind.update(k * DT, hand)
+    assert looking.probabilities[3] == pytest.approx(blind.probabilities[3], rel=1e-9)
+
+
+def test_a_hand_slowing_near_a_point_favours_it_over_one_behind_it() -> None:
+    """Two points on one line: the hand decelerating to a stop by the nearer one means that one."""
+    near, far = (0.3, 0.0, 0.0), (0.45, 0.0, 0.0)
+    belief = GoalBelief([near, far, (0.0, 0.5, 0.0)])
+    positions = [0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5) for s in np.linspace(0, 1, 25)]  # min jerk
+    for k, x in enumerate(positions + [0.3] * 10):
+        belief.update(k * DT, (x, 0.0, 0.0))
+    assert belief.probabilities[0] > 5 * belief.probabilities[1]

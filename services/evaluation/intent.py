@@ -1,0 +1,299 @@
+"""``hapticflow intent-eval``: how early each method knows the point a reach goes to (issue 14).
+
+Methods, each a decision per frame (a point id, or None for "no decision yet"):
+
+- ``sta``: the interaction point nearest the hand;
+- ``stb``: the point nearest the default predictor's predicted hand (the hand itself while the
+  prediction is not valid);
+- ``belief``: the goal belief's most probable point (``services.predictor.belief``; "not
+  reaching" excluded: the most probable *point*);
+- ``stg``: the point STG has committed to (``services.selector.goal``), None before it commits.
+
+The reach runs from its onset — the first sample at least ``ONSET_M`` from the trial's first
+sample — to the trial's last sample; the decision "at fraction f" is the one of the first sample
+at or after onset + f × (last − onset). A trial's final point is its ``to_point`` (MCAP sessions)
+or the point nearest its last sample (CSV). A decision *settles* at the first frame of the last
+run of frames deciding the final point, if that run reaches the trial's end (else it never
+settles; ``mean_fraction`` counts such a trial as 1). ``stg``'s wrong commits: trials where it
+was committed, at some frame after onset, to a point that is not the final one. Calibration is the
+belief's, over the points (renormalised without "not reaching"), at the samples of the four
+fractions of every trial: mean log loss −ln q(final) and mean Brier Σ (q − 1[final])².
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from schemas.messages import TrackerFrame, TrialInfo
+from schemas.scene import Scene
+from services.predictor.belief import BeliefParams, GoalBelief, Prediction
+from services.predictor.core import PredictorCore, make_model
+from services.selector.goal import Commitment, GoalParams
+from services.tracker_bridge.importer import read_tracker_csv
+from services.tracker_bridge.sessions import load_session
+
+Array = npt.NDArray[np.float64]
+ONSET_M = 0.03
+FRACTIONS = (0.1, 0.25, 0.5, 0.75)
+METHODS = ("sta", "stb", "belief", "stg")
+DEFAULT_METHOD = "belief"
+
+
+@dataclass(frozen=True)
+class IntentTrial:
+    name: str
+    t: Array  # (n,) s
+    hand: Array  # (n, 3) m
+    velocity: Array | None  # (n, 3) m/s, None when the source has none
+    head: Array | None  # (n, 3), rows of NaN where the frame has no gaze
+    gaze: Array | None  # (n, 3) unit vectors
+    final_point: int  # an id among the points
+
+
+@dataclass(frozen=True)
+class Points:
+    ids: tuple[int, ...]
+    positions: Array  # (k, 3)
+
+    def nearest(self, p: Sequence[float] | Array) -> int:
+        return self.ids[int(np.argmin(np.linalg.norm(self.positions - np.asarray(p), axis=1)))]
+
+
+def scene_points(scene: Scene) -> Points:
+    return Points(tuple(p.id for p in scene.interaction), np.array([p.position for p in scene.interaction]))
+
+
+def read_points(path: Path) -> Points:
+    """Points from a CSV with header ``id,x,y,z`` (metres, the trials' frame)."""
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        missing = {"id", "x", "y", "z"} - set(reader.fieldnames or [])
+        if missing:
+            raise ValueError(f"{path}: missing columns {sorted(missing)}; header is {reader.fieldnames}")
+        rows = [(int(r["id"]), float(r["x"]), float(r["y"]), float(r["z"])) for r in reader]
+    if not rows:
+        raise ValueError(f"{path}: no points")
+    return Points(tuple(r[0] for r in rows), np.array([r[1:] for r in rows], dtype=float))
+
+
+def _optional(rows: Sequence[Sequence[float] | None]) -> Array | None:
+    if all(r is None for r in rows):
+        return None
+    return np.array([r if r is not None else (math.nan,) * 3 for r in rows], dtype=float)
+
+
+Rows = Sequence[Sequence[float] | None]
+
+
+def _trial(
+    name: str, t: list[float], hand: Rows, vel: Rows, head: Rows, gaze: Rows, final: int
+) -> IntentTrial:
+    velocity = _optional(vel)
+    return IntentTrial(
+        name,
+        np.array(t, dtype=float),
+        np.array(hand, dtype=float),
+        velocity if velocity is not None and np.isfinite(velocity).all() else None,
+        _optional(head),
+        _optional(gaze),
+        final,
+    )
+
+
+def load_intent_trials(paths: Iterable[Path], points: Points) -> list[IntentTrial]:
+    """Trials of MCAP sessions (final point: ``to_point``) and tracker CSVs (nearest the end)."""
+    trials: list[IntentTrial] = []
+    for path in paths:
+        if path.suffix.lower() == ".csv":
+            records, _report = read_tracker_csv(path)
+            for i, rec in enumerate(records):
+                s = rec.samples
+                final = rec.to_point if rec.to_point in points.ids else points.nearest(s[-1].hand)
+                trials.append(
+                    _trial(
+                        f"{path.name}#{i}",
+                        [x.t for x in s], [x.hand for x in s], [x.hand_velocity for x in s],
+                        [x.head_position for x in s], [x.gaze_direction for x in s], final,
+                    )
+                )  # fmt: skip
+            continue
+        session = load_session(path)
+        infos = {i.trial: i for i in session.trials}
+        by_trial: dict[int, list[TrackerFrame]] = {}
+        for f in session.frames:
+            by_trial.setdefault(f.trial, []).append(f)
+        for index, frames in sorted(by_trial.items()):
+            info: TrialInfo | None = infos.get(index)
+            to_point = info.to_point if info is not None else None
+            final = to_point if to_point in points.ids else points.nearest(frames[-1].hand)
+            trials.append(
+                _trial(
+                    f"{path.stem}#{index}",
+                    [f.stamp for f in frames], [f.hand for f in frames], [f.hand_velocity for f in frames],
+                    [f.head_position if f.gaze_direction is not None else None for f in frames],
+                    [f.gaze_direction for f in frames], final,
+                )
+            )  # fmt: skip
+    return trials
+
+
+@dataclass(frozen=True)
+class Predicted:
+    """The default predictor's output for every frame of a trial."""
+
+    mean: Array  # (n, 3)
+    variance: Array  # (n, 3)
+    valid: npt.NDArray[np.bool_]
+    horizon_s: float
+
+
+def predict(trial: IntentTrial, model: str, window_s: float, horizon_s: float) -> Predicted:
+    core = PredictorCore(lambda: make_model(model), window_s, horizon_s)
+    n = len(trial.t)
+    mean, var, valid = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=bool)
+    for k in range(n):
+        vel = tuple(trial.velocity[k]) if trial.velocity is not None else None
+        p = core.step("intent", trial.name, 0, float(trial.t[k]), tuple(trial.hand[k]), vel)
+        mean[k], var[k], valid[k] = p.mean, p.variance, p.valid
+    return Predicted(mean, var, valid, horizon_s)
+
+
+@dataclass(frozen=True)
+class TrialDecisions:
+    """Per method, the decision of every frame; the belief over the points at every frame."""
+
+    decisions: dict[str, list[int | None]]
+    belief: Array  # (n, k + 1): the points, then "not reaching"
+    update_s: list[float]  # the belief's update, per frame
+
+
+def decide(
+    trial: IntentTrial, points: Points, predicted: Predicted, belief_params: BeliefParams, goal: GoalParams
+) -> TrialDecisions:
+    belief = GoalBelief(points.positions.tolist(), belief_params)
+    commitment = Commitment(goal)
+    out: dict[str, list[int | None]] = {m: [] for m in METHODS}
+    history = np.zeros((len(trial.t), len(points.ids) + 1))
+    update_s: list[float] = []
+    for k in range(len(trial.t)):
+        hand = trial.hand[k]
+        valid = bool(predicted.valid[k])
+        mean, variance = predicted.mean[k], predicted.variance[k]
+        prediction = Prediction(
+            (mean[0], mean[1], mean[2]), (variance[0], variance[1], variance[2]), predicted.horizon_s, valid
+        )
+        head = trial.head[k] if trial.head is not None else None
+        gaze = trial.gaze[k] if trial.gaze is not None else None
+        started = time.perf_counter()
+        probabilities = belief.update(float(trial.t[k]), hand, prediction, head, gaze)
+        update_s.append(time.perf_counter() - started)
+        history[k] = probabilities
+        out["sta"].append(points.nearest(hand))
+        out["stb"].append(points.nearest(predicted.mean[k] if valid else hand))
+        out["belief"].append(points.ids[int(np.argmax(probabilities[:-1]))])
+        committed = commitment.update(probabilities)
+        out["stg"].append(points.ids[committed] if committed is not None else None)
+    return TrialDecisions(out, history, update_s)
+
+
+@dataclass(frozen=True)
+class Reach:
+    onset: int  # sample index
+    onset_s: float
+    duration_s: float
+
+    def sample_at(self, t: Array, fraction: float) -> int:
+        return int(np.searchsorted(t, self.onset_s + fraction * self.duration_s - 1e-9))
+
+
+def reach_of(trial: IntentTrial) -> Reach:
+    moved = np.linalg.norm(trial.hand - trial.hand[0], axis=1) >= ONSET_M
+    onset = int(np.argmax(moved)) if moved.any() else len(trial.t) - 1
+    return Reach(onset, float(trial.t[onset]), float(trial.t[-1] - trial.t[onset]))
+
+
+def settle_index(decisions: Sequence[int | None], final: int) -> int | None:
+    """First frame of the last run deciding ``final``, if the run lasts to the end."""
+    if not decisions or decisions[-1] != final:
+        return None
+    k = len(decisions) - 1
+    while k > 0 and decisions[k - 1] == final:
+        k -= 1
+    return k
+
+
+def evaluate(
+    trials: Sequence[IntentTrial],
+    points: Points,
+    methods: Sequence[str] = METHODS,
+    *,
+    model: str,
+    window_s: float,
+    horizon_s: float,
+    belief_params: BeliefParams | None = None,
+    goal: GoalParams | None = None,
+) -> dict[str, object]:
+    """The ``--json`` document (the module docstring says what each figure is)."""
+    bp, gp = belief_params or BeliefParams(), goal or GoalParams()
+    hits: dict[tuple[str, float], list[bool]] = {(m, f): [] for m in methods for f in FRACTIONS}
+    settle_s: dict[str, list[float]] = {m: [] for m in methods}
+    settle_frac: dict[str, list[float]] = {m: [] for m in methods}
+    wrong = 0
+    log_loss: list[float] = []
+    brier: list[float] = []
+    final_index = {pid: i for i, pid in enumerate(points.ids)}
+    update_s: list[float] = []
+    for trial in trials:
+        decided = decide(trial, points, predict(trial, model, window_s, horizon_s), bp, gp)
+        update_s += decided.update_s
+        reach = reach_of(trial)
+        for f in FRACTIONS:
+            k = min(reach.sample_at(trial.t, f), len(trial.t) - 1)
+            for m in methods:
+                hits[(m, f)].append(decided.decisions[m][k] == trial.final_point)
+            q = decided.belief[k, :-1] / decided.belief[k, :-1].sum()
+            truth = np.zeros(len(points.ids))
+            truth[final_index[trial.final_point]] = 1.0
+            log_loss.append(-math.log(max(float(q[final_index[trial.final_point]]), 1e-12)))
+            brier.append(float(np.sum((q - truth) ** 2)))
+        for m in methods:
+            k_settle = settle_index(decided.decisions[m], trial.final_point)
+            if k_settle is None:
+                settle_frac[m].append(1.0)
+                continue
+            after = max(float(trial.t[k_settle]) - reach.onset_s, 0.0)
+            settle_s[m].append(after)
+            settle_frac[m].append(after / reach.duration_s if reach.duration_s > 0 else 0.0)
+        stg = decided.decisions["stg"][reach.onset :]
+        wrong += any(d is not None and d != trial.final_point for d in stg)
+    results = [
+        {"method": m, "fraction": f, "accuracy": float(np.mean(hits[(m, f)])) if trials else math.nan,
+         "n": len(hits[(m, f)])}
+        for m in methods for f in FRACTIONS
+    ]  # fmt: skip
+    settle = [
+        {"method": m, "median_s": float(np.median(settle_s[m])) if settle_s[m] else None,
+         "settled": len(settle_s[m]), "mean_fraction": float(np.mean(settle_frac[m])) if trials else None}
+        for m in methods
+    ]  # fmt: skip
+    return {
+        "default_method": DEFAULT_METHOD,
+        "trials": len(trials),
+        "results": results,
+        "settle": settle,
+        "wrong_commit_rate": {"stg": wrong / len(trials) if trials else math.nan},
+        "calibration": {"log_loss": float(np.mean(log_loss)), "brier": float(np.mean(brier))},
+        "belief_update_ms": {  # one cell's belief, one frame (this process, not a timed test)
+            "median": float(np.median(update_s)) * 1e3 if update_s else None,
+            "p99": float(np.percentile(update_s, 99)) * 1e3 if update_s else None,
+            "frames": len(update_s),
+        },
+    }

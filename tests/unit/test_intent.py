@@ -1,0 +1,88 @@
+"""intent-eval: the reach's onset and fractions, settling, the JSON the issue specifies."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.evaluation.intent import (
+    FRACTIONS,
+    METHODS,
+    evaluate,
+    load_intent_trials,
+    reach_of,
+    read_points,
+    settle_index,
+)
+
+pytestmark = pytest.mark.unit
+
+POINTS = {1: (0.0, 0.0, 0.0), 2: (0.6, 0.0, 0.0), 3: (0.0, 0.6, 0.0), 4: (0.5, 0.5, 0.3)}
+
+
+def write_points(path: Path) -> Path:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["id", "x", "y", "z"])
+        for pid, (x, y, z) in POINTS.items():
+            w.writerow([pid, x, y, z])
+    return path
+
+
+def write_reaches(path: Path, goals: list[int]) -> Path:
+    """Per trial: 2 s at point 1, a 0.8 s minimum-jerk reach to the goal, 2 s there."""
+    rng = np.random.default_rng(0)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "hand_x", "hand_y", "hand_z", "trial"])
+        for trial, goal in enumerate(goals):
+            t = np.arange(0, 4.8, 1 / 34)
+            s = np.clip((t - 2.0) / 0.8, 0, 1)
+            s = 10 * s**3 - 15 * s**4 + 6 * s**5
+            hand = np.outer(1 - s, POINTS[1]) + np.outer(s, POINTS[goal]) + rng.normal(0, 0.001, (len(t), 3))
+            for k in range(len(t)):
+                w.writerow([f"{t[k]:.6f}", *(f"{v:.6f}" for v in hand[k]), trial])
+    return path
+
+
+def test_onset_fraction_and_settling_follow_the_definitions(tmp_path: Path) -> None:
+    points = read_points(write_points(tmp_path / "points.csv"))
+    (trial,) = load_intent_trials([write_reaches(tmp_path / "r.csv", [2])], points)
+    reach = reach_of(trial)
+    assert trial.final_point == 2  # nearest the last sample (a CSV has no to_point)
+    assert np.linalg.norm(trial.hand[reach.onset] - trial.hand[0]) >= 0.03
+    assert np.linalg.norm(trial.hand[reach.onset - 1] - trial.hand[0]) < 0.03
+    assert reach.duration_s == pytest.approx(trial.t[-1] - trial.t[reach.onset])
+    k = reach.sample_at(trial.t, 0.5)
+    assert trial.t[k] >= reach.onset_s + 0.5 * reach.duration_s > trial.t[k - 1]
+    assert settle_index([1, 2, 1, 2, 2], 2) == 3
+    assert settle_index([2, 2, 1], 2) is None
+
+
+def test_the_json_has_every_method_fraction_and_figure(tmp_path: Path) -> None:
+    points = read_points(write_points(tmp_path / "points.csv"))
+    trials = load_intent_trials([write_reaches(tmp_path / "r.csv", [2, 3, 4])], points)
+    out = evaluate(trials, points, model="cv", window_s=2.0, horizon_s=0.3)
+    assert out["trials"] == 3 and out["default_method"] in METHODS
+    results = out["results"]
+    assert isinstance(results, list)
+    settle_rows, wrong, calibration = out["settle"], out["wrong_commit_rate"], out["calibration"]
+    assert isinstance(settle_rows, list) and isinstance(wrong, dict) and isinstance(calibration, dict)
+    assert {(r["method"], r["fraction"]) for r in results} == {(m, f) for m in METHODS for f in FRACTIONS}
+    assert all(r["n"] == 3 for r in results)
+    by = {(r["method"], r["fraction"]): r["accuracy"] for r in results}
+    assert by[("sta", 0.75)] == 1.0 and by[("belief", 0.5)] == 1.0  # every straight reach, late on
+    settle = {s["method"]: s for s in settle_rows}
+    assert settle["belief"]["settled"] == 3 and 0 <= settle["belief"]["mean_fraction"] < 1
+    assert set(wrong) == {"stg"}
+    assert calibration["log_loss"] > 0 and 0 <= calibration["brier"] <= 2
+
+
+def test_points_need_their_columns(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("id,x,y\n1,0,0\n")
+    with pytest.raises(ValueError, match="missing columns"):
+        read_points(bad)
