@@ -95,6 +95,10 @@ bench: library
 	$(BIN)/hapticflow library --json $(BENCH)/library.json
 	$(BIN)/hapticflow timeline sessions/real/kinesis-cc25.mcap --trial 0 --strategy STA --strategy STB \
 	  --json $(BENCH)/timeline-2-11.json
+	$(BIN)/hapticflow eval --in-process --sweep alpha_on=distance,threshold --sweep r2_from=predicted,hand \
+	  --strategies STC,STD,STF,STV --executor-mode complete --out run/eval-alpha --json $(BENCH)/alpha-readings.json
+	$(BIN)/hapticflow intent-eval sessions/real/kinesis-cc25.mcap sessions/synthetic/*.mcap --json $(BENCH)/intent-bundled.json
+	$(BIN)/hapticflow intent-eval sessions/real/kinesis-cc25.mcap --json $(BENCH)/intent-kinesis.json
 	$(BIN)/hapticflow bench gp --json $(BENCH)/gp.json
 	$(BIN)/hapticflow predict-eval sessions/real/kinesis-cc25.mcap sessions/synthetic/synthetic-p01.mcap \
 	  $(PREDICT_ARGS) --json $(BENCH)/predict-bundled.json

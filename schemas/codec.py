@@ -55,7 +55,7 @@ class DecodeError(ValueError):
 
 
 def encoding_for(model: type[BaseModel]) -> str:
-    """Zenoh encoding string, e.g. ``application/msgpack;HandPrediction/1``."""
+    """Zenoh encoding string, e.g. ``application/msgpack;HandPrediction/2``."""
     return f"{ENCODING_PREFIX};{model.schema_id()}"  # type: ignore[attr-defined]
 
 

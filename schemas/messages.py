@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from schemas.codec import (
     DEFAULT_MAX_ARRAY_LEN,
@@ -47,6 +47,7 @@ MAX_FALLBACK_KINDS = 64  # distinct fallback reasons in one trial (the selector 
 SUMMARY_MAX_BYTES = 256 * 1024
 MAX_REJECTED_KEYS = 512  # keys in a status's rejected_by_key (services.runtime.node counts 256 + 1)
 MAX_SETTINGS = 256  # fields of one service's settings
+MAX_GOALS = 256  # interaction points a goal belief is over (the cockpit has 18)
 
 CELL_PATTERN = r"^[A-Za-z0-9_\-]+$"
 PRINTABLE = r"^[^\x00-\x1f\x7f]*$"  # no control characters: ids end up in log lines
@@ -119,10 +120,32 @@ class TrialInfo(Message):
     frames: NonNegInt = Field(default=0, description="Frames published in the trial (on 'end').")
 
 
+class GoalBelief(BaseModel):
+    """P(the hand goes to each interaction point), and that it does not reach at all."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    points: Annotated[tuple[int, ...], Field(min_length=1, max_length=MAX_GOALS)] = Field(
+        description="Interaction point ids of the scene."
+    )
+    probabilities: Annotated[tuple[Annotated[float, Field(ge=0, le=1)], ...], Field(max_length=MAX_GOALS)]
+    not_reaching: float = Field(ge=0, le=1, description="The hand rests or wanders.")
+
+    @model_validator(mode="after")
+    def _a_distribution(self) -> GoalBelief:
+        if len(self.probabilities) != len(self.points):
+            raise ValueError(f"{len(self.probabilities)} probabilities for {len(self.points)} points")
+        total = sum(self.probabilities) + self.not_reaching
+        if abs(total - 1.0) > 1e-6:
+            raise ValueError(f"probabilities and not_reaching sum to {total!r}, not 1")
+        return self
+
+
 class HandPrediction(Derived):
-    """The predicted hand at ``stamp + horizon_s`` (one per tracker frame)."""
+    """The predicted hand at ``stamp + horizon_s`` (one per tracker frame), and the goal belief."""
 
     SCHEMA: ClassVar[str] = "HandPrediction"
+    VERSION: ClassVar[int] = 2  # 2: the goal belief
+    MAX_ARRAY_LEN: ClassVar[int] = MAX_GOALS
     model: Name
     valid: bool = Field(description="False while the window is too short to fit; mean = last hand.")
     mean: Vec3
@@ -131,6 +154,7 @@ class HandPrediction(Derived):
     horizon_s: float
     fit_ms: float
     hyperparameters: dict[Name, float] = Field(default_factory=dict, max_length=MAX_THETA)
+    goal: GoalBelief | None = Field(default=None, description="None where the predictor keeps no belief.")
 
 
 class TargetDecision(Derived):

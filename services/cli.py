@@ -321,7 +321,9 @@ def eval_cmd(
     ] = False,
     sweep: Annotated[
         list[str] | None,
-        typer.Option(help="NAME=V1,V2 (r, alpha, window, horizon); repeat for a grid. In-process."),
+        typer.Option(
+            help="NAME=V1,V2 (r, alpha, alpha_on, r2_from, window, horizon); repeat for a grid. In-process."
+        ),
     ] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write every trial here.")] = None,
     workers: Annotated[
@@ -339,7 +341,7 @@ def eval_cmd(
     if sweep:  # `--sweep r=0.1,0.2 alpha=0.8,1.0`: the items after the first come as arguments
         sweep = [*sweep, *(str(p) for p in paths if "=" in p.name and not p.exists())]
         paths = [p for p in paths if not ("=" in p.name and not p.exists())]
-        typer.echo(run_sweep(paths, chosen, modes, sweep, out, workers).read_text())
+        typer.echo(run_sweep(paths, chosen, modes, sweep, out, workers, json_out).read_text())
         return
     result = run_eval(paths, chosen, modes, out, in_process, json_out, workers, figures)
     typer.echo(Path(result["report"]).read_text())
@@ -427,6 +429,51 @@ def predict_eval(
             f"{r.n} | {r.rmse_moving_m:.4f} | {r.mape_moving_pct:.2f} |"
         )
     write_json(as_json(results, DEFAULT_MODEL), json_out)
+
+
+@app.command("intent-eval")
+def intent_eval(
+    sessions: Annotated[list[Path], typer.Argument(help="Session files: MCAP or tracker CSV.")],
+    points: Annotated[
+        Path | None, typer.Option(help="Points CSV (id,x,y,z in m, the trials' frame); default: the scene's.")
+    ] = None,
+    method: Annotated[list[str] | None, typer.Option("--method", help="Method (repeatable).")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the results here.")] = None,
+) -> None:
+    """How early each method knows where a reach goes: accuracy over the reach, settling, commits."""
+    from schemas.scene import DEFAULT_SCENE, load_scene
+    from services.evaluation.intent import METHODS, evaluate, load_intent_trials, read_points, scene_points
+    from services.predictor.__main__ import PredictorSettings
+    from services.provenance import write_json
+    from services.runtime.settings import parse_settings
+
+    methods = method or list(METHODS)
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise typer.BadParameter(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
+    chosen = read_points(points) if points is not None else scene_points(load_scene(DEFAULT_SCENE))
+    predictor = parse_settings(PredictorSettings, [])
+    result = evaluate(
+        load_intent_trials(sessions, chosen),
+        chosen,
+        methods,
+        model=predictor.model,
+        window_s=predictor.window_s,
+        horizon_s=predictor.window_s * predictor.horizon_frac,
+    )
+    typer.echo(f"{result['trials']} trials; accuracy at fractions of the reach")
+    typer.echo("| method | 0.1 | 0.25 | 0.5 | 0.75 | settles (median s after onset) |")
+    typer.echo("|---|---|---|---|---|---|")
+    settle = {s["method"]: s for s in result["settle"]}  # type: ignore[attr-defined]
+    for m in methods:
+        accuracy = [r["accuracy"] for r in result["results"] if r["method"] == m]  # type: ignore[attr-defined]
+        median = settle[m]["median_s"]
+        typer.echo(
+            f"| {m} | " + " | ".join(f"{a:.2f}" for a in accuracy)
+            + f" | {'never' if median is None else f'{median:.2f}'} |"
+        )
+    typer.echo(f"wrong commits (stg): {result['wrong_commit_rate']}; calibration: {result['calibration']}")
+    write_json(result, json_out)
 
 
 @app.command()

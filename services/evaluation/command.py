@@ -31,6 +31,8 @@ from services.tracker_bridge.sessions import SessionFile, bundled_sessions, load
 SWEEP_FLAGS = {  # sweep name → (service, flag)
     "r": ("selector", "-r"),  # a one-letter setting: pydantic-settings makes it a short flag
     "alpha": ("selector", "--alpha"),
+    "alpha_on": ("selector", "--alpha-on"),  # distance | threshold (services.selector.core.AlphaOn)
+    "r2_from": ("selector", "--r2-from"),  # predicted | hand (services.selector.core.R2From)
     "window": ("predictor", "--window-s"),
     "horizon": ("predictor", "--horizon-frac"),
 }
@@ -225,9 +227,10 @@ def parse_sweep(items: Sequence[str]) -> list[dict[str, str]]:
 
 def run_sweep(
     session_paths: Sequence[Path], strategies: Sequence[str], modes: Sequence[str], sweep: Sequence[str],
-    out: Path, workers: int | None = None,
+    out: Path, workers: int | None = None, json_out: Path | None = None,
 ) -> Path:  # fmt: skip
-    """In-process, one run of every setting; one table: a row per setting, strategy and mode."""
+    """In-process, one run of every setting; one table: a row per setting, strategy and mode.
+    ``json_out``: the same means (unrounded) as JSON, with their provenance."""
     from services.evaluation.report import markdown
 
     out.mkdir(parents=True, exist_ok=True)
@@ -235,6 +238,7 @@ def run_sweep(
     plan: ReplayPlan = build_plan(sessions, strategies, modes)
     names = ("Td", "Tr", "Dr", "SPd", "SPr", "Dh")
     rows = [["setting", "ST", "mode", "trials", *names, "min clearance"]]
+    means: list[dict[str, Any]] = []
     settings = parse_sweep(sweep)
     with _bar("sweep", len(settings) * len(plan.runs)) as advance:
         for setting in settings:
@@ -250,16 +254,27 @@ def run_sweep(
                 ms = [r.metrics for r in results if r.metrics and r.metrics.strategy == strategy
                       and r.metrics.executor_mode == mode]  # fmt: skip
                 row = [label, strategy, mode, str(len(ms))]
+                entry: dict[str, Any] = {"setting": setting, "strategy": strategy, "mode": mode,
+                                         "trials": len(ms)}  # fmt: skip
                 for name in names:
                     known = [float(getattr(m, name)) for m in ms if getattr(m, name) is not None]
-                    row.append(f"{sum(known) / len(known):.2f}" if known else "–")
+                    entry[name] = sum(known) / len(known) if known else None
+                    entry[f"{name}_trials"] = len(known)
+                    row.append(f"{entry[name]:.2f}" if known else "–")
                 clearances = [m.min_clearance_m for m in ms if m.min_clearance_m is not None]
+                entry["min_clearance_m"] = min(clearances) if clearances else None
                 row.append(f"{min(clearances):.3f}" if clearances else "–")
                 rows.append(row)
+                means.append(entry)
     path = out / "sweep.md"
     path.write_text("# Sweep (in-process): mean metrics per setting\n\n" + markdown(rows) + "\n")
     import csv
 
     with open(out / "sweep.csv", "w", newline="") as f:
         csv.writer(f).writerows(rows)
+    if json_out is not None:
+        summary = {"sessions": [s.path.stem for s in sessions], "strategies": list(strategies),
+                   "modes": list(modes), "sweep": list(sweep), "runs_per_setting": len(plan.runs),
+                   "means": means}  # fmt: skip
+        write_json(summary, json_out)
     return path

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -17,8 +18,11 @@ from pydantic import Field
 
 from schemas import keys
 from schemas.codec import DecodeError
-from schemas.messages import HandPrediction, TrackerFrame
-from services.predictor.core import DEFAULT_MODEL, InputError, PredictorCore, Sample, make_model
+from schemas.messages import GoalBelief, HandPrediction, TrackerFrame
+from schemas.scene import DEFAULT_SCENE, load_scene
+from services.predictor.belief import BeliefParams, CellBeliefs
+from services.predictor.belief import Prediction as BeliefInput
+from services.predictor.core import DEFAULT_MODEL, InputError, Prediction, PredictorCore, Sample, make_model
 from services.runtime import Node, Received
 from services.runtime.lineage import lineage
 from services.runtime.service import serve
@@ -31,6 +35,35 @@ class PredictorSettings(ServiceSettings):
     window_s: float = Field(default=2.0, gt=0, description="Sliding window, s (paper: 2.0 s = 68 frames).")
     horizon_frac: float = Field(default=0.15, ge=0, le=1, description="Horizon as a fraction of the window.")
     cv_samples: int = Field(default=5, ge=2, description="Samples in the constant-velocity fit.")
+    goal_belief: bool = Field(default=True, description="Publish the goal belief over the scene's points.")
+    scene: Path = Field(default=DEFAULT_SCENE, description="The scene whose interaction points it is over.")
+
+
+def cell_beliefs(settings: PredictorSettings) -> CellBeliefs | None:
+    """The goal beliefs the settings ask for (None: no belief published)."""
+    if not settings.goal_belief:
+        return None
+    interaction = load_scene(settings.scene).interaction
+    return CellBeliefs([p.id for p in interaction], [p.position for p in interaction], BeliefParams())
+
+
+def goal_of(
+    beliefs: CellBeliefs | None, frame: TrackerFrame, p: Prediction, horizon_s: float
+) -> GoalBelief | None:
+    """The frame's goal belief after it and its prediction, as published."""
+    if beliefs is None:
+        return None
+    probabilities = beliefs.update(
+        frame.cell,
+        (frame.session, frame.trial),
+        frame.stamp,
+        frame.hand,
+        BeliefInput(p.mean, p.variance, horizon_s, p.valid),
+        frame.head_position,
+        frame.gaze_direction,
+    )
+    values = [float(v) for v in probabilities]
+    return GoalBelief(points=beliefs.point_ids, probabilities=tuple(values[:-1]), not_reaching=values[-1])
 
 
 def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
@@ -49,11 +82,14 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
             faults.update(tracks=core.tracks())
         return faults
 
+    beliefs = cell_beliefs(settings)
     node.status_extra = extra
     pending: list[tuple[TrackerFrame, Received]] = []
 
     def forget(cell: str) -> None:  # idle for idle_cell_s (serving "*"): its window and model go
         core.reset(cell)  # (its publisher goes with the cell, see Node.cell_publisher)
+        if beliefs is not None:
+            beliefs.forget(cell)
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
         if received.restarted:
@@ -87,6 +123,7 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
                 horizon_s=horizon_s,
                 fit_ms=p.fit_ms,
                 hyperparameters=p.hyperparameters,
+                goal=goal_of(beliefs, frame, p, horizon_s),
             )
 
     node.subscribe(keys.TRACKER_FRAME, on_frame)

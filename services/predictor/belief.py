@@ -166,3 +166,37 @@ class GoalBelief:
         """Index into ``points`` of the most probable goal, None while "not reaching" leads."""
         best = int(np.argmax(self.probabilities))
         return None if best == self.states - 1 else best
+
+
+class CellBeliefs:
+    """A ``GoalBelief`` per cell, begun anew with each trial (a session and trial not seen last)."""
+
+    def __init__(
+        self, point_ids: Sequence[int], points: Sequence[Sequence[float]], params: BeliefParams
+    ) -> None:
+        self.point_ids = tuple(point_ids)
+        self._points = [tuple(p) for p in points]
+        self._params = params
+        self._cells: dict[str, tuple[tuple[str, int], GoalBelief]] = {}
+
+    def update(
+        self,
+        cell: str,
+        trial: tuple[str, int],
+        stamp: float,
+        hand: Sequence[float],
+        prediction: Prediction | None,
+        head: Sequence[float] | None,
+        gaze: Sequence[float] | None,
+    ) -> Array:
+        held = self._cells.get(cell)
+        if held is None or held[0] != trial:
+            held = (trial, GoalBelief(self._points, self._params))
+            self._cells[cell] = held
+        return held[1].update(stamp, hand, prediction, head, gaze)
+
+    def forget(self, cell: str) -> None:
+        self._cells.pop(cell, None)
+
+    def __len__(self) -> int:
+        return len(self._cells)

@@ -36,7 +36,16 @@ from services.runtime import Node, Received
 from services.runtime.cells import for_cell
 from services.runtime.service import answer, serve
 from services.runtime.settings import ServiceSettings, settings_config
-from services.selector.core import NEEDS_PREDICTION, STRATEGIES, Fallback, Inputs, Params, decide_frame
+from services.selector.core import (
+    NEEDS_PREDICTION,
+    STRATEGIES,
+    AlphaOn,
+    Fallback,
+    Inputs,
+    Params,
+    R2From,
+    decide_frame,
+)
 from services.selector.guards import Reach, Refusal, screened
 from services.selector.pairing import HARD_MAX_WAIT_S, MAX_BEHIND, Pairing, Ready
 
@@ -49,7 +58,17 @@ class SelectorSettings(ServiceSettings):
     strategy: Literal["STA", "STB", "STC", "STD", "STE", "STF", "STV"] = "STD"
     scene: Path = DEFAULT_SCENE
     r: float = Field(default=Params.r, gt=0, description="Hand threshold r, m (paper: 0.2).")
-    alpha: float = Field(default=Params.alpha, gt=0, description="Distance scaling α (paper: 0.8).")
+    alpha: float = Field(default=Params.alpha, gt=0, description="Scaling α (paper: 0.8).")
+    alpha_on: AlphaOn = Field(
+        default=Params.alpha_on,
+        description="Where α applies: 'threshold' (d < α·r: with α < 1 safe points weigh more, the"
+        " paper's text) or 'distance' (d·α < r, Alg. 4/5 as written).",
+    )
+    r2_from: R2From = Field(
+        default=Params.r2_from,
+        description="STD's r₂: 'hand' (the predicted hand to the hand's nearest point, which it then"
+        " takes: Alg. 4 line 6 as written) or 'predicted' (to its own nearest point).",
+    )
     gaze_lambda_max: float = Field(
         default=Params.gaze_lambda_max, gt=0, description="Largest l/L for a gaze point."
     )
@@ -119,7 +138,15 @@ class SelectorSettings(ServiceSettings):
         return self
 
     def params(self) -> Params:
-        return Params(self.r, self.alpha, self.gaze_lambda_max, self.sure_z, self.commit_r)
+        return Params(
+            self.r,
+            self.alpha,
+            self.gaze_lambda_max,
+            self.sure_z,
+            self.commit_r,
+            self.alpha_on,
+            self.r2_from,
+        )
 
     def wait_s(self) -> float:
         """How long a frame waits for its prediction: the deadline, or without one the longest wait."""

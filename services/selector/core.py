@@ -8,15 +8,20 @@ Readings of the ambiguous lines (DESIGN.md):
 
 - STC: the safe point taken is the one associated with — nearest to — the NN point (Alg. 3 line 6
   says "nearest to the hand"; the text and the authors' code use the NN point).
-- STD: r₂ is the scaled distance of the predicted hand to *its own* nearest point P̂ (line 6 says P).
+- STD: where r₂ is measured (Alg. 4 line 6 writes d(P̂_h, P), the text and line 11 suggest P̂) is
+  the setting ``R2From``, see there.
 - STE: gaze preselects the interaction point with the smallest λᵢ = lᵢ/Lᵢ (distance of the point
   from the gaze ray over the distance along it), only if λ ≤ 0.2 as in the authors' code.
 - STF: r₁ is the scaled distance of the *actual* hand to the gaze point — "the selection is first
   by gaze direction, then the actual hand, then the predicted hand" (§IV-C.6); Alg. 5 line 5 writes
-  the predicted hand, as Alg. 4 line 6 writes P for P̂.
+  the predicted hand. Its r₂ is to P_gp, the predicted hand's own point, as Alg. 5 line 6 writes
+  (``R2From`` is about Alg. 4; STF without a gaze point decides as STD, and so follows it).
 
-α scales distances as written (r₁ = d·α), so an interior point is chosen up to r/α from the hand
-used. A strategy that needs a prediction and gets none decides as its no-prediction counterpart
+α is there "to weigh the safe points detection more than the interior points" (§IV-C.4). Where it
+applies is the setting ``AlphaOn``: on the threshold (d < α·r, an interior point only within
+0.16 m: the text's intent, the default) or on the distance as written (d·α < r, up to r/α =
+0.25 m: the opposite). ``within`` applies it, for STD, STF and STV alike. A strategy that needs a
+prediction and gets none decides as its no-prediction counterpart
 (``WITHOUT_PREDICTION``: STB→STA, STD→STC, STF→STE, STV→STC); one that needs gaze and gets none
 (or no point within λ) decides as its gaze-free counterpart (STE→STC, STF→STD). Either way
 ``Decision.note`` says so.
@@ -48,20 +53,60 @@ class Fallback(StrEnum):
     IMPLAUSIBLE_PREDICTION = "implausible_prediction"  # it came, but no hand could be there (guards.py)
 
 
+class AlphaOn(StrEnum):
+    """Where α applies when a distance d is compared with a radius (r, or STV's commit_r)."""
+
+    DISTANCE = "distance"  # d·α < r, as Alg. 4/5 lines 5–6 write: with α < 1 up to r/α (0.25 m)
+    THRESHOLD = "threshold"  # d < α·r, the text's intent: with α < 1 only within α·r (0.16 m)
+
+
+class R2From(StrEnum):
+    """Which point STD's r₂ (Alg. 4 line 6) measures the predicted hand P̂_h to.
+
+    ``PREDICTED``: to its own nearest point P̂ — "is the predicted hand at a point?": P̂ if so
+    (line 11), else P̂'s safe point (line 13).
+
+    ``HAND``: to the hand's NN point P, line 6 as written — "has the prediction come to the point
+    the hand is nearest?". P̂ is nearest P̂_h, so d(P̂_h, P̂) ≤ d(P̂_h, P): the test is the stricter
+    one, passing only where ``PREDICTED``'s passes too. Passing means the prediction confirms P, so
+    P is the point taken: it is the point the test was made on (when P̂ ≠ P the predicted hand is
+    within r (α applied) of both, two neighbouring points, and only P was tested). Failing, as line 13: the
+    safe point of P̂. So ``HAND`` takes an interior point by the prediction only where the hand's
+    point and the prediction agree, and waits on a safe point wherever the prediction leads away
+    from the hand's point.
+    """
+
+    PREDICTED = "predicted"
+    HAND = "hand"
+
+
 @dataclass(frozen=True)
 class Params:
-    """Thresholds of the strategies (paper §IV-C, Table 3)."""
+    """Thresholds of the strategies (paper §IV-C, Table 3) and the readings of α and r₂."""
 
     r: float = 0.2  # hand threshold, m
-    alpha: float = 0.8  # scaling of the distances compared with r (Alg. 4, 5)
+    alpha: float = 0.8  # scaling weighing safe points over interior points (Alg. 4, 5)
     gaze_lambda_max: float = 0.2  # largest l/L for gaze to preselect a point (authors' code)
     sure_z: float = 2.0  # STV: a prediction is sure when sure_z·σ is under half the point margin
-    commit_r: float = 0.4  # STV: radius (scaled by α) within which a sure prediction commits, m
+    commit_r: float = 0.4  # STV: radius (α applied as to r) within which a sure prediction commits, m
+    alpha_on: AlphaOn = AlphaOn.THRESHOLD  # README, Selection: measured on the bundled sessions
+    r2_from: R2From = R2From.HAND
 
     def __post_init__(self) -> None:
         values = (self.r, self.alpha, self.gaze_lambda_max, self.sure_z, self.commit_r)
         if not all(v > 0 for v in values):
             raise ValueError(f"strategy parameters must be positive, got {self}")
+        # a plain string ("threshold", as settings and tests may give) is read as its member
+        object.__setattr__(self, "alpha_on", AlphaOn(self.alpha_on))
+        object.__setattr__(self, "r2_from", R2From(self.r2_from))
+
+
+def within(d: float, radius: float, params: Params) -> bool:
+    """Whether a distance d is within ``radius`` (r or commit_r) once α is applied, as
+    ``params.alpha_on`` says: d·α < radius (``DISTANCE``) or d < α·radius (``THRESHOLD``)."""
+    if params.alpha_on is AlphaOn.THRESHOLD:
+        return d < params.alpha * radius
+    return d * params.alpha < radius
 
 
 @dataclass(frozen=True)
@@ -136,11 +181,19 @@ def _without_prediction(name: str, inputs: Inputs, scene: Scene, params: Params)
     return _as(STRATEGIES[counterpart](inputs, scene, params), f"no prediction: as {counterpart}")
 
 
-def _predicted_or_safe(predicted: Vec3, scene: Scene, params: Params) -> Decision:
-    """The second half of Alg. 4 and 5: the predicted hand's point if r₂ < r, else its safe point."""
+def _predicted_or_safe(
+    predicted: Vec3, scene: Scene, params: Params, hand_point: ScenePoint | None = None
+) -> Decision:
+    """The second half of Alg. 4 and 5: an interior point if r₂ < r, else P̂'s safe point.
+
+    r₂ is the predicted hand's distance to its own nearest point P̂, which is then the point; with
+    ``hand_point`` (STD reading ``R2From.HAND``) it is the distance to that point, the hand's NN
+    point P, which is then the point."""
     p_gp, d_pred = nearest(scene.interaction, predicted)
-    if d_pred * params.alpha < params.r:  # r₂
-        return Decision(p_gp.id, "interaction", "gp", predicted)
+    reference = p_gp if hand_point is None else hand_point
+    r2_d = d_pred if hand_point is None else math.dist(hand_point.position, predicted)
+    if within(r2_d, params.r, params):  # r₂
+        return Decision(reference.id, "interaction", "gp", predicted)
     return Decision(safe_point_for(scene, p_gp.position).id, "safe", "safe", predicted)
 
 
@@ -172,9 +225,10 @@ def strategy_std(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     if inputs.predicted is None:
         return _without_prediction("STD", inputs, scene, params)
     p_nn, d_hand = nearest(scene.interaction, inputs.hand)
-    if d_hand * params.alpha < params.r:  # r₁
+    if within(d_hand, params.r, params):  # r₁
         return Decision(p_nn.id, "interaction", "nn", inputs.hand)
-    return _predicted_or_safe(inputs.predicted, scene, params)
+    hand_point = p_nn if params.r2_from is R2From.HAND else None
+    return _predicted_or_safe(inputs.predicted, scene, params, hand_point)
 
 
 def strategy_ste(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
@@ -195,7 +249,7 @@ def strategy_stf(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     p_gz = gaze_point(inputs, scene, params)
     if p_gz is None:
         return _as(strategy_std(inputs, scene, params), "no gaze point: as STD")
-    if math.dist(inputs.hand, p_gz.position) * params.alpha < params.r:  # r₁
+    if within(math.dist(inputs.hand, p_gz.position), params.r, params):  # r₁
         return Decision(p_gz.id, "interaction", "gaze", inputs.hand)
     return _predicted_or_safe(inputs.predicted, scene, params)
 
@@ -207,15 +261,15 @@ def strategy_stv(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     hand travels. Here the predicted hand's point P̂ counts only when it is *sure*: the predictive
     standard deviation σ = √(σx² + σy² + σz²) at the horizon, times ``sure_z``, is under half the
     margin between the predicted hand's nearest and second-nearest interaction points. A sure
-    prediction commits early — within ``commit_r`` (scaled by α, as r is) instead of r; an unsure
-    one is not used at all: the robot waits on the safe point of the raw hand's point, as STC.
-    The hand within r of a point (scaled by α) takes that point, as in STD line 7. Without a
+    prediction commits early — within ``commit_r`` (α applied as to r, ``within``) instead of r; an
+    unsure one is not used at all: the robot waits on the safe point of the raw hand's point, as
+    STC. The hand within r of a point (α applied) takes that point, as in STD line 7. Without a
     prediction (or its variance) it decides as STC before that rule, as STD does.
     """
     if inputs.predicted is None or inputs.predicted_variance is None:
         return _without_prediction("STV", inputs, scene, params)
     p_nn, d_hand = nearest(scene.interaction, inputs.hand)
-    if d_hand * params.alpha < params.r:
+    if within(d_hand, params.r, params):
         return Decision(p_nn.id, "interaction", "nn", inputs.hand)
     predicted = inputs.predicted
     ranked = sorted(scene.interaction, key=lambda q: math.dist(q.position, predicted))
@@ -224,7 +278,7 @@ def strategy_stv(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     margin = math.dist(ranked[1].position, predicted) - d_pred if len(ranked) > 1 else math.inf
     sigma = math.sqrt(sum(max(v, 0.0) for v in inputs.predicted_variance))
     if params.sure_z * sigma < margin / 2:
-        if d_pred * params.alpha < params.commit_r:
+        if within(d_pred, params.commit_r, params):
             return Decision(p_gp.id, "interaction", "gp", predicted)
         return Decision(safe_point_for(scene, p_gp.position).id, "safe", "safe", predicted)
     return Decision(safe_point_for(scene, p_nn.position).id, "safe", "safe", inputs.hand)

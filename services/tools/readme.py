@@ -314,6 +314,59 @@ def timeline(src: Source) -> str:
     return "\n".join([markdown(rows), "", made_by(r)])
 
 
+ALPHA_METRICS = (("Td", 2), ("Tr", 2), ("SPd", 2), ("SPr", 2), ("Dh", 3))
+
+
+def alpha_readings(src: Source) -> str:
+    """The four readings of α and r₂ (``AlphaOn`` × ``R2From``) for STC/STD/STF/STV, complete mode,
+    the default's rows bold, and what the default changes against Alg. 4/5's as-written α."""
+    from services.selector.core import AlphaOn, Params, R2From
+
+    r = src.json("alpha-readings.json")
+    means = [m for m in r["means"] if m["mode"] == "complete"]
+    default = {"alpha_on": str(Params.alpha_on), "r2_from": str(Params.r2_from)}
+    as_written = {"alpha_on": str(AlphaOn.DISTANCE), "r2_from": str(R2From.PREDICTED)}
+
+    def cells(m: dict[str, Any]) -> list[str]:
+        out = ["–" if m[k] is None else f"{m[k]:.{n}f}" for k, n in ALPHA_METRICS]
+        return [*out, "–" if m["min_clearance_m"] is None else f"{m['min_clearance_m']:.3f}"]
+
+    rows = [["ST", "α on", "r₂ from", *(k for k, _ in ALPHA_METRICS), "min clearance"]]
+    for strategy in r["strategies"]:
+        of = [m for m in means if m["strategy"] == strategy]
+        if len({tuple(cells(m)) for m in of}) == 1:  # unaffected by either reading (STC)
+            rows.append([strategy, "any", "any", *cells(of[0])])
+            continue
+        for m in of:
+            row = [strategy, m["setting"]["alpha_on"], m["setting"]["r2_from"], *cells(m)]
+            rows.append([f"**{c}**" for c in row] if m["setting"] == default else row)
+
+    def at(strategy: str, setting: dict[str, str]) -> dict[str, Any]:
+        return next(m for m in means if m["strategy"] == strategy and m["setting"] == setting)
+
+    changes = []
+    for strategy in ("STD", "STF", "STV"):
+        new, old = at(strategy, default), at(strategy, as_written)
+        changes.append(
+            f"{strategy} SPd {new['SPd']:.2f} (was {old['SPd']:.2f}), Dh {new['Dh']:.3f} "
+            f"({old['Dh']:.3f}), Tr {new['Tr'] - old['Tr']:+.2f} s"
+        )
+    stc = at("STC", default)
+    trials = sorted({m["trials"] for m in means})
+    text = [
+        markdown(rows),
+        "",
+        f"Mean over {'/'.join(map(str, trials))} trials ({len(r['sessions'])} sessions), complete mode, "
+        f"in-process. Bold: the default, α on the {default['alpha_on']} and r₂ from the "
+        f"{default['r2_from']}; against α on the distance with r₂ from the predicted hand (the former "
+        f"default): {'; '.join(changes)} (STC: SPd {stc['SPd']:.2f}, Dh {stc['Dh']:.3f}, Tr "
+        f"{stc['Tr']:.2f} s).",
+        "",
+        made_by(r),
+    ]
+    return "\n".join(text)
+
+
 # --- Evaluation --------------------------------------------------------------------------------
 
 
@@ -430,6 +483,7 @@ RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
     "table2": (tuple(f"results/bench/{n}" for n, _ in PREDICT_SETS), table2),
     "cells": (("results/bench/cells.json", "results/bench/cells-regular.json"), cells),
     "timeline": (("results/bench/timeline-2-11.json",), timeline),
+    "alpha": (("results/bench/alpha-readings.json",), alpha_readings),
     "library": (("results/bench/library.json",), library),
     "eval": (("results/eval/trials.csv", "results/eval/run.json"), eval_headline),
     "replay": (

@@ -125,3 +125,28 @@ def test_a_hand_slowing_near_a_point_favours_it_over_one_behind_it() -> None:
     for k, x in enumerate(positions + [0.3] * 10):
         belief.update(k * DT, (x, 0.0, 0.0))
     assert belief.probabilities[0] > 5 * belief.probabilities[1]
+
+
+def test_the_predictor_publishes_a_valid_belief_begun_anew_each_trial() -> None:
+    from schemas.messages import TrackerFrame
+    from services.predictor.__main__ import PredictorSettings, cell_beliefs, goal_of
+    from services.predictor.core import Prediction as Predicted
+
+    beliefs = cell_beliefs(PredictorSettings())
+    assert beliefs is not None and len(beliefs.point_ids) == 18
+    predicted = Predicted(valid=True, mean=(0.3, 0.2, 0.4), variance=(1e-4,) * 3, fit_ms=1.0)
+
+    def frame(trial: int, k: int, x: float) -> TrackerFrame:
+        return TrackerFrame(
+            cell="c", seq=k, stamp=k * DT, frame_seq=k, session="s", trial=trial, hand=(x, 0.2, 0.4)
+        )
+
+    for k in range(10):
+        goal = goal_of(beliefs, frame(0, k, 0.3 + 0.02 * k), predicted, 0.3)
+    assert goal is not None and goal.points == beliefs.point_ids
+    assert sum(goal.probabilities) + goal.not_reaching == pytest.approx(1.0)
+    moved = max(goal.probabilities)
+    first = goal_of(beliefs, frame(1, 10, 0.5), predicted, 0.3)  # a new trial: a new, uniform belief
+    assert first is not None and max(first.probabilities) < moved
+    assert max(first.probabilities) == pytest.approx(1 / 19)
+    assert goal_of(None, frame(1, 11, 0.5), predicted, 0.3) is None

@@ -114,7 +114,7 @@ def test_round_trip(message: BaseModel) -> None:
 
 
 def test_encoding_names_schema_and_version() -> None:
-    assert encoding_for(HandPrediction) == "application/msgpack;HandPrediction/1"
+    assert encoding_for(HandPrediction) == "application/msgpack;HandPrediction/2"
 
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)

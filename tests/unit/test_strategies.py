@@ -13,8 +13,10 @@ from schemas.scene import HumanSphere, PartitionPlane, RobotBase, Scene, ScenePo
 from services.selector.core import (
     STRATEGIES,
     WITHOUT_PREDICTION,
+    AlphaOn,
     Inputs,
     Params,
+    R2From,
     decide_frame,
     gaze_point,
     strategy_sta,
@@ -44,7 +46,12 @@ SCENE = Scene(
     robot=RobotBase(),
     prop_offset=(0.0, 0.0, 0.15),
 )
-P = Params()  # r = 0.2, α = 0.8: interior points within r/α = 0.25 m of the hand used
+# The algorithms as written (and the readings before they were settings): α on the distance,
+# r = 0.2, α = 0.8, interior points within r/α = 0.25 m of the hand used; r₂ from the predicted
+# hand's own point. The default readings (α on the threshold, r₂ from the hand) and the
+# difference each makes: test_alpha_readings.py; the properties below run over all four.
+P = Params(alpha_on=AlphaOn.DISTANCE, r2_from=R2From.PREDICTED)
+READINGS = [Params(alpha_on=a, r2_from=f) for a in AlphaOn for f in R2From]
 
 
 def at(point: int, dx: float = 0.0, dy: float = 0.0) -> tuple[float, float, float]:
@@ -91,8 +98,8 @@ def test_std_real_hand_first_then_predicted_hand_then_safe_point() -> None:
 
 def test_std_alpha_scaling_flips_a_decision() -> None:
     inputs = Inputs(hand=at(1, dx=0.22), predicted=at(2, dx=0.3))  # hand 0.22 m from point 1
-    assert strategy_std(inputs, SCENE, Params(alpha=0.8)).point == 1  # 0.176 < 0.2
-    assert strategy_std(inputs, SCENE, Params(alpha=1.0)).point == 12  # 0.22 ≥ 0.2 → safe
+    assert strategy_std(inputs, SCENE, Params(alpha=0.8, alpha_on=AlphaOn.DISTANCE)).point == 1  # 0.176 < 0.2
+    assert strategy_std(inputs, SCENE, Params(alpha=1.0, alpha_on=AlphaOn.DISTANCE)).point == 12  # 0.22 ≥ 0.2
 
 
 def test_std_without_prediction_is_stc() -> None:
@@ -204,6 +211,7 @@ near = st.tuples(st.sampled_from(LOBBY.interaction), offset, offset, offset).map
     origin=st.none() | vec,
     direction=unit,
     name=st.sampled_from(sorted(STRATEGIES)),
+    params=st.sampled_from(READINGS),
 )
 def test_a_decision_without_a_prediction_is_the_counterparts(
     hand: tuple[float, float, float],
@@ -211,17 +219,18 @@ def test_a_decision_without_a_prediction_is_the_counterparts(
     origin: tuple[float, float, float] | None,
     direction: tuple[float, float, float],
     name: str,
+    params: Params,
 ) -> None:
     gaze = (origin, direction if origin is not None else None)
     without = Inputs(hand, None, None, *gaze)
-    d, reasons = decide_frame(name, without, "deadline", LOBBY, P)
+    d, reasons = decide_frame(name, without, "deadline", LOBBY, params)
     if name not in COUNTERPART:  # it never reads a prediction: one changes nothing
         with_one = Inputs(hand, predicted, (1e-4, 1e-4, 1e-4), *gaze)
-        assert STRATEGIES[name](with_one, LOBBY, P) == d
+        assert STRATEGIES[name](with_one, LOBBY, params) == d
         assert "deadline" not in reasons
         return
     counterpart = COUNTERPART[name]
-    expected = STRATEGIES[counterpart](without, LOBBY, P)
+    expected = STRATEGIES[counterpart](without, LOBBY, params)
     assert (d.point, d.kind, d.rule, d.hand_used) == (
         expected.point,
         expected.kind,
@@ -240,23 +249,37 @@ def test_a_decision_without_a_prediction_is_the_counterparts(
     origin=st.none() | vec,
     direction=unit,
     name=st.sampled_from(sorted(STRATEGIES)),
+    params=st.sampled_from(READINGS),
 )
-def test_every_decision_is_a_point_of_the_scene_and_safe_strategies_stay_within_r_over_alpha(
+def test_every_decision_is_a_point_of_the_scene_and_safe_strategies_stay_within_alpha_radius(
     hand: tuple[float, float, float],
     predicted: tuple[float, float, float] | None,
     variance: tuple[float, float, float],
     origin: tuple[float, float, float] | None,
     direction: tuple[float, float, float],
     name: str,
+    params: Params,
 ) -> None:
     inputs = Inputs(hand, predicted, variance, origin, direction if origin is not None else None)
-    d = STRATEGIES[name](inputs, LOBBY, P)
+    d = STRATEGIES[name](inputs, LOBBY, params)
     point = LOBBY.point(d.point)
     assert point.kind == d.kind
-    if name in ("STC", "STD", "STE", "STF") and d.kind == "interaction":
-        assert math.dist(point.position, d.hand_used) < P.r / P.alpha + 1e-9
-    if name == "STV" and d.kind == "interaction":  # a sure prediction commits within commit_r/α
-        assert math.dist(point.position, d.hand_used) < max(P.r, P.commit_r) / P.alpha + 1e-9
+
+    def radius(r: float) -> float:  # an interior point is taken only this near the hand used
+        scale = params.alpha if params.alpha_on is AlphaOn.THRESHOLD else 1 / params.alpha
+        return r * scale + 1e-9
+
+    # STC and STE compare with r itself; STD, STF and STV with r as α makes it (r/α or α·r),
+    # r again where they decide as STC/STE for want of a prediction
+    as_stc_ste = d.note is not None and d.note.startswith("no prediction")
+    if name in ("STC", "STE") or as_stc_ste:
+        bound = params.r + 1e-9
+    elif name == "STV":  # a sure prediction commits within commit_r, α applied as to r
+        bound = max(radius(params.r), radius(params.commit_r))
+    else:
+        bound = radius(params.r)
+    if name not in ("STA", "STB") and d.kind == "interaction":
+        assert math.dist(point.position, d.hand_used) < bound
     if name == "STA":
         brute = min(LOBBY.interaction, key=lambda q: math.dist(q.position, hand))
         assert math.dist(point.position, hand) == pytest.approx(math.dist(brute.position, hand))
