@@ -35,7 +35,11 @@ class PredictorSettings(ServiceSettings):
     window_s: float = Field(default=2.0, gt=0, description="Sliding window, s (paper: 2.0 s = 68 frames).")
     horizon_frac: float = Field(default=0.15, ge=0, le=1, description="Horizon as a fraction of the window.")
     cv_samples: int = Field(default=5, ge=2, description="Samples in the constant-velocity fit.")
-    goal_belief: bool = Field(default=True, description="Publish the goal belief over the scene's points.")
+    goal_belief: bool = Field(
+        default=False,
+        description="Publish the goal belief over the scene's points (off until STG reads it: one"
+        " belief per frame, unbatched, cut `bench cells` from 125 cells to 50).",
+    )
     scene: Path = Field(default=DEFAULT_SCENE, description="The scene whose interaction points it is over.")
 
 

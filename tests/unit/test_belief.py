@@ -132,7 +132,8 @@ def test_the_predictor_publishes_a_valid_belief_begun_anew_each_trial() -> None:
     from services.predictor.__main__ import PredictorSettings, cell_beliefs, goal_of
     from services.predictor.core import Prediction as Predicted
 
-    beliefs = cell_beliefs(PredictorSettings())
+    beliefs = cell_beliefs(PredictorSettings(goal_belief=True))
+    assert cell_beliefs(PredictorSettings(goal_belief=False)) is None
     assert beliefs is not None and len(beliefs.point_ids) == 18
     predicted = Predicted(valid=True, mean=(0.3, 0.2, 0.4), variance=(1e-4,) * 3, fit_ms=1.0)
 
