@@ -20,7 +20,7 @@ from schemas import keys
 from schemas.codec import DecodeError
 from schemas.messages import GoalBelief, HandPrediction, TrackerFrame
 from schemas.scene import DEFAULT_SCENE, load_scene
-from services.predictor.belief import BeliefParams, CellBeliefs
+from services.predictor.belief import BeliefParams, CellBeliefs, TrackFrame
 from services.predictor.belief import Prediction as BeliefInput
 from services.predictor.core import DEFAULT_MODEL, InputError, Prediction, PredictorCore, Sample, make_model
 from services.runtime import Node, Received
@@ -51,23 +51,35 @@ def cell_beliefs(settings: PredictorSettings) -> CellBeliefs | None:
     return CellBeliefs([p.id for p in interaction], [p.position for p in interaction], BeliefParams())
 
 
+def goals_of(
+    beliefs: CellBeliefs | None, answered: Sequence[tuple[TrackerFrame, Prediction]], horizon_s: float
+) -> list[GoalBelief | None]:
+    """Each frame's goal belief after it and its prediction, as published (one batch, in order)."""
+    if beliefs is None:
+        return [None] * len(answered)
+    probabilities = beliefs.update(
+        [
+            TrackFrame(
+                f.cell, (f.session, f.trial), f.stamp, f.hand,
+                BeliefInput(p.mean, p.variance, horizon_s, p.valid), f.head_position, f.gaze_direction,
+            )
+            for f, p in answered
+        ]
+    )  # fmt: skip
+    # a distribution by construction (normalised, floored, renormalised): not validated again
+    return [
+        GoalBelief.model_construct(
+            points=beliefs.point_ids, probabilities=tuple(row[:-1]), not_reaching=row[-1]
+        )
+        for row in probabilities.tolist()
+    ]
+
+
 def goal_of(
     beliefs: CellBeliefs | None, frame: TrackerFrame, p: Prediction, horizon_s: float
 ) -> GoalBelief | None:
-    """The frame's goal belief after it and its prediction, as published."""
-    if beliefs is None:
-        return None
-    probabilities = beliefs.update(
-        frame.cell,
-        (frame.session, frame.trial),
-        frame.stamp,
-        frame.hand,
-        BeliefInput(p.mean, p.variance, horizon_s, p.valid),
-        frame.head_position,
-        frame.gaze_direction,
-    )
-    values = [float(v) for v in probabilities]
-    return GoalBelief(points=beliefs.point_ids, probabilities=tuple(values[:-1]), not_reaching=values[-1])
+    """One frame's goal belief (``goals_of`` for one)."""
+    return goals_of(beliefs, [(frame, p)], horizon_s)[0]
 
 
 def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
@@ -112,7 +124,12 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
         batch = pending[:]
         pending.clear()
         samples = [Sample(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for f, _ in batch]
-        for (frame, received), p in zip(batch, core.step_batch(samples), strict=True):
+        predicted = core.step_batch(samples)
+        answered = [
+            (f, p) for (f, _), p in zip(batch, predicted, strict=True) if not isinstance(p, InputError)
+        ]
+        goals = iter(goals_of(beliefs, answered, horizon_s))
+        for (frame, received), p in zip(batch, predicted, strict=True):
             if isinstance(p, InputError):
                 node.reject(received.key, DecodeError("out_of_order", str(p)))
                 continue
@@ -127,7 +144,7 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
                 horizon_s=horizon_s,
                 fit_ms=p.fit_ms,
                 hyperparameters=p.hyperparameters,
-                goal=goal_of(beliefs, frame, p, horizon_s),
+                goal=next(goals),
             )
 
     node.subscribe(keys.TRACKER_FRAME, on_frame)

@@ -8,20 +8,29 @@ Goal inference among known goals as a hidden Markov model, one step per frame:
 - **the path** (Dragan & Srinivasa's cost-to-go posterior, made recursive): a goal's likelihood
   grows by ``exp(beta · progress)``, where progress is how much nearer the hand came to it this
   frame; over a straight reach the product telescopes to ``exp(beta · (|x0 − g| − |xt − g|))``;
-  "not reaching" has progress ``rest_speed · dt − |Δx|``: a still hand favours it, a moving one not;
+  "not reaching" gains ``beta · dt · (rest_speed − speed)``, the speed smoothed over frames;
+- **nearness**: a hand slowing down or at rest is at the point near it or about to be:
+  ``−½ (d / σ)²`` with σ = ``near_sigma`` + speed · ``near_tau``, weighed by how far the hand is
+  below its top speed since it last rested (one speeding up says nothing of where it stops, and
+  would favour the points on its way); "not reaching" ties with the nearest point;
 - **the prediction**: the GP's predicted hand adds the progress it foresees, per frame
-  (scaled by dt / horizon), weighed down by its variance;
+  (scaled by dt / horizon), weighed down by its variance (weight 0 by default: measured worse);
 - **gaze**: the angle between the gaze ray and the direction from the head to each point, a von
-  Mises-like term; it says nothing of reaching or not (rest takes the goals' mean).
+  Mises-like term, except while the eyes are on the point the hand rests at or last rested at —
+  they stay there until the saccade to the goal, watching where the hand comes from.
 
 Bad inputs (NaN, a frame out of order, no gaze, an invalid prediction) skip their term; the
 switching still applies, so missing evidence widens the belief and never breaks it.
+
+``Beliefs`` holds many tracks (one row each) and updates a batch of them in one pass of numpy:
+a predictor serving a hundred cells pays for the arithmetic once per tick, not per frame.
+``GoalBelief`` is one track of it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +52,7 @@ class BeliefParams:
     near_sigma_m: float = 0.05  # a hand at rest this far from a point is as likely there as not
     near_weight: float = 0.2  # per frame
     near_tau_s: float = 0.5  # a moving hand's reach of the nearness term grows by speed x this
-    smoothing: float = 0.3  # of the hand's speed (an exponential average per frame)
+    smoothing: float = 0.3  # of the hand's velocity (an exponential average per frame)
     floor: float = 1e-9  # no state's probability falls below this
 
 
@@ -57,34 +66,192 @@ class Prediction:
     valid: bool = True
 
 
-def _finite(values: Sequence[float] | None) -> bool:
-    return values is not None and all(math.isfinite(v) for v in values)
+NAN3 = (math.nan, math.nan, math.nan)
 
 
-class GoalBelief:
-    """P(goal) for each point in ``points`` and, last, "not reaching"; ``update`` once per frame."""
+@dataclass(frozen=True)
+class Observation:
+    """One frame of one track, in plain values (missing: None)."""
+
+    row: int
+    stamp: float
+    hand: Sequence[float]
+    prediction: Prediction | None = None
+    head: Sequence[float] | None = None
+    gaze: Sequence[float] | None = None
+
+
+def _norm(a: Array) -> Array:
+    """Euclidean norm over the last axis (np.linalg.norm's checks cost more than the sum here)."""
+    return np.sqrt(np.einsum("...i,...i->...", a, a))
+
+
+def _rows(values: Sequence[Sequence[float] | None]) -> Array:
+    """(n, 3), NaN where a value is missing or not three numbers."""
+    out = np.full((len(values), 3), np.nan)
+    for i, v in enumerate(values):
+        if v is not None and len(v) == 3:
+            out[i] = v
+    return out
+
+
+class Beliefs:
+    """Goal beliefs of many tracks over the same points: row r is one track's state."""
 
     def __init__(self, points: Sequence[Sequence[float]], params: BeliefParams | None = None) -> None:
         self.params = params or BeliefParams()
         self.points: Array = np.asarray(points, dtype=float).reshape(-1, 3)
         self.states = len(self.points) + 1
-        self.reset()
+        self.probabilities: Array = np.zeros((0, self.states))
+        self._stamp: Array = np.zeros(0)  # NaN: no frame yet
+        self._hand: Array = np.zeros((0, 3))
+        self._velocity: Array = np.zeros((0, 3))
+        self._peak: Array = np.zeros(0)  # top speed since the hand last rested
+        self._origin = np.zeros(0, dtype=np.int64)  # the point it last rested at; -1: none
+        self._size = 0
 
-    def reset(self) -> None:
-        self.probabilities: Array = np.full(self.states, 1.0 / self.states)
-        self._hand: Array | None = None
-        self._stamp: float | None = None
-        self._velocity: Array = np.zeros(3)
-        self._origin: int | None = None  # the point the hand last rested at
-        self._peak = 0.0  # the hand's top speed since it last rested
+    def __len__(self) -> int:
+        return self._size
+
+    def add(self) -> int:
+        """A new track, uniform; its row."""
+        row = self._size
+        grow = max(16, row)
+        if row == len(self._stamp):  # amortised: capacity doubles
+            self.probabilities = np.vstack([self.probabilities, np.zeros((grow, self.states))])
+            self._stamp = np.concatenate([self._stamp, np.zeros(grow)])
+            self._hand = np.vstack([self._hand, np.zeros((grow, 3))])
+            self._velocity = np.vstack([self._velocity, np.zeros((grow, 3))])
+            self._peak = np.concatenate([self._peak, np.zeros(grow)])
+            self._origin = np.concatenate([self._origin, np.zeros(grow, dtype=np.int64)])
+        self._size = row + 1
+        self.reset(row)
+        return row
+
+    def reset(self, row: int) -> None:
+        self.probabilities[row] = 1.0 / self.states
+        self._stamp[row] = math.nan
+        self._hand[row] = 0.0
+        self._velocity[row] = 0.0
+        self._peak[row] = 0.0
+        self._origin[row] = -1
+
+    def update(self, batch: Sequence[Observation]) -> Array:
+        """One frame for each observation's track (each row at most once); their beliefs, (n, S)."""
+        if len({o.row for o in batch}) != len(batch):
+            raise ValueError("a batch updates each track at most once")
+        rows = np.array([o.row for o in batch], dtype=np.int64)
+        if len(rows) == 0:
+            return np.zeros((0, self.states))
+        stamps = np.array([o.stamp for o in batch], dtype=float)
+        hands = _rows([o.hand for o in batch])
+        ok = np.isfinite(stamps) & np.isfinite(hands).all(axis=1)  # else nothing to learn from
+        first = ok & np.isnan(self._stamp[rows])
+        self._stamp[rows[first]], self._hand[rows[first]] = stamps[first], hands[first]
+        step = ok & ~first & (stamps > self._stamp[rows])  # out of order or repeated: ignored
+        if step.any():
+            self._step(
+                rows[step], stamps[step], hands[step], [o for o, s in zip(batch, step, strict=True) if s]
+            )
+        return self.probabilities[rows].copy()
+
+    def _step(self, rows: npt.NDArray[np.int64], stamps: Array, x: Array, batch: list[Observation]) -> None:
+        p, k = self.params, len(self.points)
+        dt = np.minimum(stamps - self._stamp[rows], 1.0)  # a long gap is one long switch, not more
+        eps = (1.0 - np.exp(-p.switch_per_s * dt))[:, None]
+        prior = (1.0 - eps) * self.probabilities[rows] + eps / self.states
+        log_l = np.zeros((len(rows), self.states))
+        to_points = _norm(self.points[None] - x[:, None])  # (n, k)
+        before = _norm(self.points[None] - self._hand[rows][:, None])
+        log_l[:, :k] += p.beta * (before - to_points)
+        velocity = self._velocity[rows] + p.smoothing * (
+            (x - self._hand[rows]) / np.maximum(dt, 1e-3)[:, None] - self._velocity[rows]
+        )
+        speed = _norm(velocity)
+        log_l[:, k] += p.beta * dt * (p.rest_speed_m_s - speed)
+        resting = speed < p.rest_speed_m_s
+        peak = np.where(resting, speed, np.maximum(self._peak[rows], speed))
+        nearest = np.argmin(to_points, axis=1)
+        at_point = resting & (to_points[np.arange(len(rows)), nearest] < 2 * p.near_sigma_m)
+        origin = np.where(at_point, nearest, self._origin[rows])
+        if p.near_weight > 0:
+            slowing = np.where(resting, 1.0, 1.0 - speed / np.maximum(peak, 1e-9))
+            sigma = p.near_sigma_m + speed * p.near_tau_s
+            near = -0.5 * (to_points / sigma[:, None]) ** 2
+            weight = (p.near_weight * slowing)[:, None]
+            log_l[:, :k] += weight * near
+            log_l[:, k] += weight[:, 0] * near.max(axis=1)  # at rest by a point: either
+        if p.beta_prediction > 0:
+            log_l += self._prediction_terms(batch, x, to_points, dt)
+        if p.gaze_weight > 0:
+            log_l += self._gaze_terms(batch, origin)
+        posterior = np.log(prior) + log_l
+        posterior = np.exp(posterior - posterior.max(axis=1, keepdims=True))
+        posterior /= posterior.sum(axis=1, keepdims=True)
+        posterior = np.maximum(posterior, p.floor)
+        self.probabilities[rows] = posterior / posterior.sum(axis=1, keepdims=True)
+        self._stamp[rows], self._hand[rows], self._velocity[rows] = stamps, x, velocity
+        self._peak[rows], self._origin[rows] = peak, origin
+
+    def _prediction_terms(self, batch: list[Observation], x: Array, to_points: Array, dt: Array) -> Array:
+        p, k = self.params, len(self.points)
+        predictions = [o.prediction for o in batch]
+        mean = _rows([q.mean if q is not None else None for q in predictions])
+        variance = _rows([q.variance if q is not None else None for q in predictions])
+        horizon = np.array([q.horizon_s if q is not None else math.nan for q in predictions])
+        valid = np.array([q is not None and q.valid for q in predictions])
+        usable = valid & np.isfinite(mean).all(1) & np.isfinite(variance).all(1) & (horizon > 0)
+        out = np.zeros((len(batch), self.states))
+        if not usable.any():
+            return out
+        spread = np.sum(np.maximum(np.nan_to_num(variance), 0.0), axis=1)
+        weight = 1.0 / (1.0 + spread / (3 * p.prediction_sigma_m**2))
+        horizon = np.where(usable, horizon, 1.0)
+        scale = np.where(usable, p.beta_prediction * weight * np.minimum(dt / horizon, 1.0), 0.0)
+        mean = np.where(usable[:, None], mean, x)
+        foreseen = to_points - _norm(self.points[None] - mean[:, None])
+        out[:, :k] = scale[:, None] * foreseen
+        out[:, k] = scale * (p.rest_speed_m_s * horizon - _norm(mean - x))
+        return out
+
+    def _gaze_terms(self, batch: list[Observation], origin: npt.NDArray[np.int64]) -> Array:
+        p, k = self.params, len(self.points)
+        head, gaze = _rows([o.head for o in batch]), _rows([o.gaze for o in batch])
+        norm = _norm(gaze)
+        usable = np.isfinite(head).all(1) & np.isfinite(gaze).all(1) & (norm > 1e-9)
+        out = np.zeros((len(batch), self.states))
+        if not usable.any():
+            return out
+        direction = np.where(usable[:, None], gaze, 1.0) / np.where(usable, norm, np.sqrt(3))[:, None]
+        rays = self.points[None] - np.where(usable[:, None], head, 0.0)[:, None]
+        cos = np.einsum("nkc,nc->nk", rays, direction) / np.maximum(_norm(rays), 1e-9)
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        informative = usable & (np.argmin(angle, axis=1) != origin)
+        gaze_l = np.where(informative[:, None], -0.5 * (angle / p.gaze_kappa_rad) ** 2, 0.0)
+        out[:, :k] = p.gaze_weight * gaze_l
+        out[:, k] = p.gaze_weight * gaze_l.mean(axis=1)
+        return out
+
+
+class GoalBelief:
+    """One track: P(goal) for each point in ``points`` and, last, "not reaching"."""
+
+    def __init__(self, points: Sequence[Sequence[float]], params: BeliefParams | None = None) -> None:
+        self._beliefs = Beliefs(points, params)
+        self._row = self._beliefs.add()
+        self.points = self._beliefs.points
+        self.states = self._beliefs.states
+
+    @property
+    def probabilities(self) -> Array:
+        return self._beliefs.probabilities[self._row].copy()
 
     @property
     def rest(self) -> float:
-        return float(self.probabilities[-1])
+        return float(self._beliefs.probabilities[self._row, -1])
 
-    def _switch(self, dt: float) -> None:
-        eps = 1.0 - math.exp(-self.params.switch_per_s * dt)
-        self.probabilities = (1.0 - eps) * self.probabilities + eps / self.states
+    def reset(self) -> None:
+        self._beliefs.reset(self._row)
 
     def update(
         self,
@@ -94,73 +261,7 @@ class GoalBelief:
         head: Sequence[float] | None = None,
         gaze: Sequence[float] | None = None,
     ) -> Array:
-        p = self.params
-        if not (math.isfinite(stamp) and _finite(hand)):
-            return self.probabilities  # nothing to learn from: unchanged
-        x = np.asarray(hand, dtype=float)
-        if self._stamp is None or self._hand is None or stamp <= self._stamp:
-            if self._stamp is not None and stamp <= self._stamp:
-                return self.probabilities  # out of order or repeated: ignored
-            self._stamp, self._hand = stamp, x
-            return self.probabilities
-        dt = min(stamp - self._stamp, 1.0)  # a long gap is one long switch, not more
-        self._switch(dt)
-        log_l = np.zeros(self.states)
-        to_points = np.linalg.norm(self.points - x, axis=1)
-        progress = np.linalg.norm(self.points - self._hand, axis=1) - to_points
-        log_l[:-1] += p.beta * progress
-        velocity = (x - self._hand) / max(dt, 1e-3)
-        self._velocity += p.smoothing * (velocity - self._velocity)
-        speed = float(np.linalg.norm(self._velocity))
-        log_l[-1] += p.beta * dt * (p.rest_speed_m_s - speed)
-        resting = speed < p.rest_speed_m_s
-        self._peak = speed if resting else max(self._peak, speed)
-        nearest = int(np.argmin(to_points))
-        if resting and to_points[nearest] < 2 * p.near_sigma_m:
-            self._origin = nearest
-        if p.near_weight > 0:
-            # a hand slowing down stops within about speed x near_tau: near a point, it is at it
-            # or about to be; one speeding up says nothing of where it stops
-            slowing = 1.0 if resting else 1.0 - speed / self._peak
-            sigma = p.near_sigma_m + speed * p.near_tau_s
-            near = -0.5 * (to_points / sigma) ** 2
-            log_l[:-1] += p.near_weight * slowing * near
-            log_l[-1] += p.near_weight * slowing * float(near.max())  # at rest by a point: either
-        if (
-            prediction is not None
-            and prediction.valid
-            and _finite(prediction.mean)
-            and _finite(prediction.variance)
-            and prediction.horizon_s > 0
-        ):
-            mean = np.asarray(prediction.mean, dtype=float)
-            spread = float(np.sum(np.maximum(prediction.variance, 0.0)))
-            weight = 1.0 / (1.0 + spread / (3 * p.prediction_sigma_m**2))
-            scale = p.beta_prediction * weight * min(dt / prediction.horizon_s, 1.0)
-            foreseen = to_points - np.linalg.norm(self.points - mean, axis=1)
-            log_l[:-1] += scale * foreseen
-            log_l[-1] += scale * (p.rest_speed_m_s * prediction.horizon_s - float(np.linalg.norm(mean - x)))
-        if _finite(head) and _finite(gaze):
-            direction = np.asarray(gaze, dtype=float)
-            norm = float(np.linalg.norm(direction))
-            if norm > 1e-9:
-                rays = self.points - np.asarray(head, dtype=float)
-                cos = rays @ (direction / norm) / np.maximum(np.linalg.norm(rays, axis=1), 1e-9)
-                angle = np.arccos(np.clip(cos, -1.0, 1.0))
-                looked_at = int(np.argmin(angle))
-                # eyes on the point the hand rests at, or last rested at, watch where it comes
-                # from, not where it goes (they stay there until the saccade to the goal)
-                if looked_at != self._origin:
-                    gaze_l = -0.5 * (angle / p.gaze_kappa_rad) ** 2
-                    log_l[:-1] += p.gaze_weight * gaze_l
-                    log_l[-1] += p.gaze_weight * float(np.mean(gaze_l))
-        posterior = np.log(self.probabilities) + log_l
-        posterior = np.exp(posterior - posterior.max())
-        posterior /= posterior.sum()
-        posterior = np.maximum(posterior, p.floor)
-        self.probabilities = posterior / posterior.sum()
-        self._stamp, self._hand = stamp, x
-        return self.probabilities
+        return self._beliefs.update([Observation(self._row, stamp, hand, prediction, head, gaze)])[0]
 
     def most_probable(self) -> int | None:
         """Index into ``points`` of the most probable goal, None while "not reaching" leads."""
@@ -168,35 +269,68 @@ class GoalBelief:
         return None if best == self.states - 1 else best
 
 
+@dataclass(frozen=True)
+class TrackFrame:
+    """One frame of a track that ``CellBeliefs`` keeps by cell and trial."""
+
+    cell: str
+    trial: Hashable  # a new value begins the cell's belief anew
+    stamp: float
+    hand: Sequence[float]
+    prediction: Prediction | None = None
+    head: Sequence[float] | None = None
+    gaze: Sequence[float] | None = None
+
+
 class CellBeliefs:
-    """A ``GoalBelief`` per cell, begun anew with each trial (a session and trial not seen last)."""
+    """A belief per cell, begun anew with each trial; a batch of frames updated together."""
 
     def __init__(
         self, point_ids: Sequence[int], points: Sequence[Sequence[float]], params: BeliefParams
     ) -> None:
         self.point_ids = tuple(point_ids)
-        self._points = [tuple(p) for p in points]
-        self._params = params
-        self._cells: dict[str, tuple[tuple[str, int], GoalBelief]] = {}
+        self._beliefs = Beliefs(points, params)
+        self._cells: dict[str, tuple[Hashable, int]] = {}
+        self._free: list[int] = []
 
-    def update(
-        self,
-        cell: str,
-        trial: tuple[str, int],
-        stamp: float,
-        hand: Sequence[float],
-        prediction: Prediction | None,
-        head: Sequence[float] | None,
-        gaze: Sequence[float] | None,
-    ) -> Array:
+    def _row(self, cell: str, trial: Hashable) -> int:
         held = self._cells.get(cell)
-        if held is None or held[0] != trial:
-            held = (trial, GoalBelief(self._points, self._params))
-            self._cells[cell] = held
-        return held[1].update(stamp, hand, prediction, head, gaze)
+        if held is not None and held[0] == trial:
+            return held[1]
+        if held is not None:
+            row = held[1]
+            self._beliefs.reset(row)
+        else:
+            row = self._free.pop() if self._free else self._beliefs.add()
+            self._beliefs.reset(row)
+        self._cells[cell] = (trial, row)
+        return row
+
+    def update(self, frames: Sequence[TrackFrame]) -> Array:
+        """Each frame's belief after it, in order (a cell's frames in the batch taken in turn)."""
+        out = np.zeros((len(frames), self._beliefs.states))
+        pending = list(range(len(frames)))
+        while pending:  # rounds: each cell at most once per round, in its frames' order
+            seen: set[str] = set()
+            this: list[int] = []
+            later: list[int] = []
+            for i in pending:
+                (later if frames[i].cell in seen else this).append(i)
+                seen.add(frames[i].cell)
+            observations = []
+            for i in this:
+                f = frames[i]
+                observations.append(
+                    Observation(self._row(f.cell, f.trial), f.stamp, f.hand, f.prediction, f.head, f.gaze)
+                )
+            out[this] = self._beliefs.update(observations)
+            pending = later
+        return out
 
     def forget(self, cell: str) -> None:
-        self._cells.pop(cell, None)
+        held = self._cells.pop(cell, None)
+        if held is not None:
+            self._free.append(held[1])
 
     def __len__(self) -> int:
         return len(self._cells)

@@ -151,3 +151,46 @@ def test_the_predictor_publishes_a_valid_belief_begun_anew_each_trial() -> None:
     assert first is not None and max(first.probabilities) < moved
     assert max(first.probabilities) == pytest.approx(1 / 19)
     assert goal_of(None, frame(1, 11, 0.5), predicted, 0.3) is None
+
+
+def test_a_batch_of_cells_equals_each_cell_alone() -> None:
+    """CellBeliefs updates many cells in one pass: the same numbers as one GoalBelief per cell,
+    with a cell's frames twice in one batch taken in order, and a new trial begun anew."""
+    from services.predictor.belief import CellBeliefs, TrackFrame
+
+    rng = np.random.default_rng(3)
+    cells = [f"c{i}" for i in range(5)]
+    batched = CellBeliefs(range(len(POINTS)), POINTS, BeliefParams(beta_prediction=30.0))
+    alone = {c: GoalBelief(POINTS, BeliefParams(beta_prediction=30.0)) for c in cells}
+    for tick in range(30):
+        frames: list[TrackFrame] = []
+        for c in cells + cells[:2]:  # c0 and c1 twice in the batch
+            hand = tuple(rng.normal(0, 0.3, 3))
+            gaze = tuple(rng.normal(0, 1, 3)) if rng.random() < 0.5 else None
+            prediction = Prediction(tuple(rng.normal(0, 0.3, 3)), (1e-3,) * 3, 0.3)
+            stamp = tick * DT + (0.01 if len([f for f in frames if f.cell == c]) else 0.0)
+            trial = 0 if tick < 20 else 1
+            frames.append(TrackFrame(c, trial, stamp, hand, prediction, (0.0, 0.0, 1.0), gaze))
+        got = batched.update(frames)
+        for f, row in zip(frames, got, strict=True):
+            if f.trial == 1 and f.stamp == 20 * DT:
+                alone[f.cell].reset()
+            want = alone[f.cell].update(f.stamp, f.hand, f.prediction, f.head, f.gaze)
+            np.testing.assert_allclose(row, want, rtol=1e-12, atol=1e-15)
+
+
+def test_the_published_belief_is_a_valid_message() -> None:
+    from schemas.messages import GoalBelief as GoalMessage
+    from schemas.messages import TrackerFrame
+    from services.predictor.__main__ import PredictorSettings, cell_beliefs, goal_of
+    from services.predictor.core import Prediction as Predicted
+
+    beliefs = cell_beliefs(PredictorSettings(goal_belief=True))
+    predicted = Predicted(valid=True, mean=(0.3, 0.2, 0.4), variance=(1e-4,) * 3, fit_ms=1.0)
+    for k in range(40):
+        frame = TrackerFrame(
+            cell="c", seq=k, stamp=k * DT, frame_seq=k, session="s", trial=0, hand=(0.3, 0.2 - 0.01 * k, 0.4)
+        )
+        goal = goal_of(beliefs, frame, predicted, 0.3)
+        assert goal is not None
+        assert GoalMessage.model_validate(goal.model_dump()) == goal  # constructed unvalidated: still valid
