@@ -66,11 +66,8 @@ def goals_of(
             for f, p in answered
         ]
     )  # fmt: skip
-    # a distribution by construction (normalised, floored, renormalised): not validated again
     return [
-        GoalBelief.model_construct(
-            points=beliefs.point_ids, probabilities=tuple(row[:-1]), not_reaching=row[-1]
-        )
+        GoalBelief(points=beliefs.point_ids, probabilities=tuple(row[:-1]), not_reaching=row[-1])
         for row in probabilities.tolist()
     ]
 

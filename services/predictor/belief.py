@@ -69,18 +69,6 @@ class Prediction:
 NAN3 = (math.nan, math.nan, math.nan)
 
 
-@dataclass(frozen=True)
-class Observation:
-    """One frame of one track, in plain values (missing: None)."""
-
-    row: int
-    stamp: float
-    hand: Sequence[float]
-    prediction: Prediction | None = None
-    head: Sequence[float] | None = None
-    gaze: Sequence[float] | None = None
-
-
 def _norm(a: Array) -> Array:
     """Euclidean norm over the last axis (np.linalg.norm's checks cost more than the sum here)."""
     return np.sqrt(np.einsum("...i,...i->...", a, a))
@@ -88,11 +76,53 @@ def _norm(a: Array) -> Array:
 
 def _rows(values: Sequence[Sequence[float] | None]) -> Array:
     """(n, 3), NaN where a value is missing or not three numbers."""
-    out = np.full((len(values), 3), np.nan)
-    for i, v in enumerate(values):
-        if v is not None and len(v) == 3:
-            out[i] = v
-    return out
+    try:
+        return np.array([NAN3 if v is None else v for v in values], dtype=float).reshape(len(values), 3)
+    except (ValueError, TypeError):  # ragged or not numbers: row by row
+        out = np.full((len(values), 3), np.nan)
+        for i, v in enumerate(values):
+            if v is not None and len(v) == 3:
+                out[i] = v
+        return out
+
+
+@dataclass(frozen=True)
+class Frames:
+    """A batch of frames, one per track, as arrays (NaN where a value is missing)."""
+
+    rows: npt.NDArray[np.int64]
+    stamps: Array
+    hands: Array  # (n, 3)
+    heads: Array
+    gazes: Array
+    means: Array  # the prediction's; NaN where there is none or it is not valid
+    variances: Array
+    horizons: Array
+
+    @classmethod
+    def of(
+        cls,
+        rows: Sequence[int],
+        stamps: Sequence[float],
+        hands: Sequence[Sequence[float] | None],
+        predictions: Sequence[Prediction | None],
+        heads: Sequence[Sequence[float] | None],
+        gazes: Sequence[Sequence[float] | None],
+    ) -> Frames:
+        used = [q if q is not None and q.valid else None for q in predictions]
+        return cls(
+            np.array(rows, dtype=np.int64),
+            np.array(stamps, dtype=float),
+            _rows(hands),
+            _rows(heads),
+            _rows(gazes),
+            _rows([q.mean if q is not None else None for q in used]),
+            _rows([q.variance if q is not None else None for q in used]),
+            np.array([q.horizon_s if q is not None else math.nan for q in used], dtype=float),
+        )
+
+    def take(self, index: npt.NDArray[np.int64] | npt.NDArray[np.bool_]) -> Frames:
+        return Frames(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
 
 
 class Beliefs:
@@ -136,27 +166,22 @@ class Beliefs:
         self._peak[row] = 0.0
         self._origin[row] = -1
 
-    def update(self, batch: Sequence[Observation]) -> Array:
-        """One frame for each observation's track (each row at most once); their beliefs, (n, S)."""
-        if len({o.row for o in batch}) != len(batch):
+    def update(self, frames: Frames) -> Array:
+        """One frame for each track in ``frames`` (each row at most once); their beliefs, (n, S)."""
+        rows = frames.rows
+        if len(np.unique(rows)) != len(rows):
             raise ValueError("a batch updates each track at most once")
-        rows = np.array([o.row for o in batch], dtype=np.int64)
-        if len(rows) == 0:
-            return np.zeros((0, self.states))
-        stamps = np.array([o.stamp for o in batch], dtype=float)
-        hands = _rows([o.hand for o in batch])
-        ok = np.isfinite(stamps) & np.isfinite(hands).all(axis=1)  # else nothing to learn from
+        ok = np.isfinite(frames.stamps) & np.isfinite(frames.hands).all(axis=1)  # else nothing to learn
         first = ok & np.isnan(self._stamp[rows])
-        self._stamp[rows[first]], self._hand[rows[first]] = stamps[first], hands[first]
-        step = ok & ~first & (stamps > self._stamp[rows])  # out of order or repeated: ignored
+        self._stamp[rows[first]], self._hand[rows[first]] = frames.stamps[first], frames.hands[first]
+        step = ok & ~first & (frames.stamps > self._stamp[rows])  # out of order or repeated: ignored
         if step.any():
-            self._step(
-                rows[step], stamps[step], hands[step], [o for o, s in zip(batch, step, strict=True) if s]
-            )
+            self._step(frames.take(step))
         return self.probabilities[rows].copy()
 
-    def _step(self, rows: npt.NDArray[np.int64], stamps: Array, x: Array, batch: list[Observation]) -> None:
+    def _step(self, frames: Frames) -> None:
         p, k = self.params, len(self.points)
+        rows, stamps, x = frames.rows, frames.stamps, frames.hands
         dt = np.minimum(stamps - self._stamp[rows], 1.0)  # a long gap is one long switch, not more
         eps = (1.0 - np.exp(-p.switch_per_s * dt))[:, None]
         prior = (1.0 - eps) * self.probabilities[rows] + eps / self.states
@@ -182,9 +207,9 @@ class Beliefs:
             log_l[:, :k] += weight * near
             log_l[:, k] += weight[:, 0] * near.max(axis=1)  # at rest by a point: either
         if p.beta_prediction > 0:
-            log_l += self._prediction_terms(batch, x, to_points, dt)
+            log_l += self._prediction_terms(frames, to_points, dt)
         if p.gaze_weight > 0:
-            log_l += self._gaze_terms(batch, origin)
+            log_l += self._gaze_terms(frames, origin)
         posterior = np.log(prior) + log_l
         posterior = np.exp(posterior - posterior.max(axis=1, keepdims=True))
         posterior /= posterior.sum(axis=1, keepdims=True)
@@ -193,15 +218,12 @@ class Beliefs:
         self._stamp[rows], self._hand[rows], self._velocity[rows] = stamps, x, velocity
         self._peak[rows], self._origin[rows] = peak, origin
 
-    def _prediction_terms(self, batch: list[Observation], x: Array, to_points: Array, dt: Array) -> Array:
+    def _prediction_terms(self, frames: Frames, to_points: Array, dt: Array) -> Array:
         p, k = self.params, len(self.points)
-        predictions = [o.prediction for o in batch]
-        mean = _rows([q.mean if q is not None else None for q in predictions])
-        variance = _rows([q.variance if q is not None else None for q in predictions])
-        horizon = np.array([q.horizon_s if q is not None else math.nan for q in predictions])
-        valid = np.array([q is not None and q.valid for q in predictions])
+        x, mean, variance, horizon = frames.hands, frames.means, frames.variances, frames.horizons
+        valid = np.ones(len(x), dtype=bool)  # an invalid prediction's values are NaN
         usable = valid & np.isfinite(mean).all(1) & np.isfinite(variance).all(1) & (horizon > 0)
-        out = np.zeros((len(batch), self.states))
+        out = np.zeros((len(x), self.states))
         if not usable.any():
             return out
         spread = np.sum(np.maximum(np.nan_to_num(variance), 0.0), axis=1)
@@ -214,12 +236,12 @@ class Beliefs:
         out[:, k] = scale * (p.rest_speed_m_s * horizon - _norm(mean - x))
         return out
 
-    def _gaze_terms(self, batch: list[Observation], origin: npt.NDArray[np.int64]) -> Array:
+    def _gaze_terms(self, frames: Frames, origin: npt.NDArray[np.int64]) -> Array:
         p, k = self.params, len(self.points)
-        head, gaze = _rows([o.head for o in batch]), _rows([o.gaze for o in batch])
+        head, gaze = frames.heads, frames.gazes
         norm = _norm(gaze)
         usable = np.isfinite(head).all(1) & np.isfinite(gaze).all(1) & (norm > 1e-9)
-        out = np.zeros((len(batch), self.states))
+        out = np.zeros((len(head), self.states))
         if not usable.any():
             return out
         direction = np.where(usable[:, None], gaze, 1.0) / np.where(usable, norm, np.sqrt(3))[:, None]
@@ -261,7 +283,7 @@ class GoalBelief:
         head: Sequence[float] | None = None,
         gaze: Sequence[float] | None = None,
     ) -> Array:
-        return self._beliefs.update([Observation(self._row, stamp, hand, prediction, head, gaze)])[0]
+        return self._beliefs.update(Frames.of([self._row], [stamp], [hand], [prediction], [head], [gaze]))[0]
 
     def most_probable(self) -> int | None:
         """Index into ``points`` of the most probable goal, None while "not reaching" leads."""
@@ -308,23 +330,24 @@ class CellBeliefs:
 
     def update(self, frames: Sequence[TrackFrame]) -> Array:
         """Each frame's belief after it, in order (a cell's frames in the batch taken in turn)."""
+        rows = [self._row(f.cell, f.trial) for f in frames]
+        batch = Frames.of(
+            rows,
+            [f.stamp for f in frames],
+            [f.hand for f in frames],
+            [f.prediction for f in frames],
+            [f.head for f in frames],
+            [f.gaze for f in frames],
+        )
+        if len(set(rows)) == len(rows):
+            return self._beliefs.update(batch)
         out = np.zeros((len(frames), self._beliefs.states))
-        pending = list(range(len(frames)))
-        while pending:  # rounds: each cell at most once per round, in its frames' order
-            seen: set[str] = set()
-            this: list[int] = []
-            later: list[int] = []
-            for i in pending:
-                (later if frames[i].cell in seen else this).append(i)
-                seen.add(frames[i].cell)
-            observations = []
-            for i in this:
-                f = frames[i]
-                observations.append(
-                    Observation(self._row(f.cell, f.trial), f.stamp, f.hand, f.prediction, f.head, f.gaze)
-                )
-            out[this] = self._beliefs.update(observations)
-            pending = later
+        pending = np.arange(len(frames))
+        while len(pending):  # rounds: each cell at most once per round, in its frames' order
+            _, first = np.unique(batch.rows[pending], return_index=True)
+            this = pending[np.sort(first)]
+            out[this] = self._beliefs.update(batch.take(this))
+            pending = np.setdiff1d(pending, this, assume_unique=True)
         return out
 
     def forget(self, cell: str) -> None:

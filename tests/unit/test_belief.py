@@ -193,4 +193,4 @@ def test_the_published_belief_is_a_valid_message() -> None:
         )
         goal = goal_of(beliefs, frame, predicted, 0.3)
         assert goal is not None
-        assert GoalMessage.model_validate(goal.model_dump()) == goal  # constructed unvalidated: still valid
+        assert GoalMessage.model_validate(goal.model_dump()) == goal
