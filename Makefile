@@ -97,7 +97,8 @@ bench: library
 	  --json $(BENCH)/timeline-2-11.json
 	$(BIN)/hapticflow eval --in-process --sweep alpha_on=distance,threshold --sweep r2_from=predicted,hand \
 	  --strategies STC,STD,STF,STV --executor-mode complete --out run/eval-alpha --json $(BENCH)/alpha-readings.json
-	$(BIN)/hapticflow intent-eval sessions/real/kinesis-cc25.mcap sessions/synthetic/*.mcap --json $(BENCH)/intent-bundled.json
+	$(BIN)/hapticflow intent-eval sessions/real/kinesis-cc25.mcap sessions/synthetic/*.mcap --json $(BENCH)/intent-bundled.json \
+	  --figures $(BENCH)
 	$(BIN)/hapticflow intent-eval sessions/real/kinesis-cc25.mcap --json $(BENCH)/intent-kinesis.json
 	$(BIN)/hapticflow bench gp --json $(BENCH)/gp.json
 	$(BIN)/hapticflow predict-eval sessions/real/kinesis-cc25.mcap sessions/synthetic/synthetic-p01.mcap \

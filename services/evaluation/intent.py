@@ -56,6 +56,7 @@ class IntentTrial:
     head: Array | None  # (n, 3), rows of NaN where the frame has no gaze
     gaze: Array | None  # (n, 3) unit vectors
     final_point: int  # an id among the points
+    from_point: int | None = None  # where the session says it starts (MCAP), else None
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,14 @@ Rows = Sequence[Sequence[float] | None]
 
 
 def _trial(
-    name: str, t: list[float], hand: Rows, vel: Rows, head: Rows, gaze: Rows, final: int
+    name: str,
+    t: list[float],
+    hand: Rows,
+    vel: Rows,
+    head: Rows,
+    gaze: Rows,
+    final: int,
+    start: int | None = None,
 ) -> IntentTrial:
     velocity = _optional(vel)
     return IntentTrial(
@@ -105,6 +113,7 @@ def _trial(
         _optional(head),
         _optional(gaze),
         final,
+        start,
     )
 
 
@@ -139,7 +148,7 @@ def load_intent_trials(paths: Iterable[Path], points: Points) -> list[IntentTria
                     f"{path.stem}#{index}",
                     [f.stamp for f in frames], [f.hand for f in frames], [f.hand_velocity for f in frames],
                     [f.head_position if f.gaze_direction is not None else None for f in frames],
-                    [f.gaze_direction for f in frames], final,
+                    [f.gaze_direction for f in frames], final, info.from_point if info is not None else None,
                 )
             )  # fmt: skip
     return trials
@@ -240,8 +249,10 @@ def evaluate(
     horizon_s: float,
     belief_params: BeliefParams | None = None,
     goal: GoalParams | None = None,
+    timelines: list[TrialDecisions] | None = None,
 ) -> dict[str, object]:
-    """The ``--json`` document (the module docstring says what each figure is)."""
+    """The ``--json`` document (the module docstring says what each figure is); each trial's
+    decisions and belief appended to ``timelines`` if given."""
     bp, gp = belief_params or BeliefParams(), goal or GoalParams()
     hits: dict[tuple[str, float], list[bool]] = {(m, f): [] for m in methods for f in FRACTIONS}
     settle_s: dict[str, list[float]] = {m: [] for m in methods}
@@ -253,6 +264,8 @@ def evaluate(
     update_s: list[float] = []
     for trial in trials:
         decided = decide(trial, points, predict(trial, model, window_s, horizon_s), bp, gp)
+        if timelines is not None:
+            timelines.append(decided)
         update_s += decided.update_s
         reach = reach_of(trial)
         for f in FRACTIONS:

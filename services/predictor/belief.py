@@ -54,6 +54,7 @@ class BeliefParams:
     near_tau_s: float = 0.5  # a moving hand's reach of the nearness term grows by speed x this
     smoothing: float = 0.3  # of the hand's velocity (an exponential average per frame)
     floor: float = 1e-9  # no state's probability falls below this
+    max_accel_m_s2: float = 40.0  # a frame implying more is a tracker jump (a reach peaks ~15)
 
 
 @dataclass(frozen=True)
@@ -138,6 +139,7 @@ class Beliefs:
         self._velocity: Array = np.zeros((0, 3))
         self._peak: Array = np.zeros(0)  # top speed since the hand last rested
         self._origin = np.zeros(0, dtype=np.int64)  # the point it last rested at; -1: none
+        self._raw: Array = np.zeros((0, 3))  # the last accepted frame's own velocity
         self._size = 0
 
     def __len__(self) -> int:
@@ -154,6 +156,7 @@ class Beliefs:
             self._velocity = np.vstack([self._velocity, np.zeros((grow, 3))])
             self._peak = np.concatenate([self._peak, np.zeros(grow)])
             self._origin = np.concatenate([self._origin, np.zeros(grow, dtype=np.int64)])
+            self._raw = np.vstack([self._raw, np.zeros((grow, 3))])
         self._size = row + 1
         self.reset(row)
         return row
@@ -165,6 +168,7 @@ class Beliefs:
         self._velocity[row] = 0.0
         self._peak[row] = 0.0
         self._origin[row] = -1
+        self._raw[row] = 0.0
 
     def update(self, frames: Frames) -> Array:
         """One frame for each track in ``frames`` (each row at most once); their beliefs, (n, S)."""
@@ -180,6 +184,19 @@ class Beliefs:
         return self.probabilities[rows].copy()
 
     def _step(self, frames: Frames) -> None:
+        p = self.params
+        rows = frames.rows
+        dt = frames.stamps - self._stamp[rows]
+        raw = (frames.hands - self._hand[rows]) / np.maximum(dt, 1e-3)[:, None]
+        # a tracker glitch: a frame whose own velocity changes faster than a hand can accelerate
+        # (a marker swap, a reflection: real trackers jump ~9 cm for one frame and back) is no
+        # evidence; the bound grows with the time since the last frame taken, so a hand that
+        # stays where it jumped to is taken there within a few frames (0.5 m: 4)
+        jump = _norm(raw - self._raw[rows]) > p.max_accel_m_s2 * np.maximum(dt, 1 / 34)
+        if (~jump).any():
+            self._evidence(frames.take(~jump), raw[~jump])
+
+    def _evidence(self, frames: Frames, raw: Array) -> None:
         p, k = self.params, len(self.points)
         rows, stamps, x = frames.rows, frames.stamps, frames.hands
         dt = np.minimum(stamps - self._stamp[rows], 1.0)  # a long gap is one long switch, not more
@@ -216,7 +233,7 @@ class Beliefs:
         posterior = np.maximum(posterior, p.floor)
         self.probabilities[rows] = posterior / posterior.sum(axis=1, keepdims=True)
         self._stamp[rows], self._hand[rows], self._velocity[rows] = stamps, x, velocity
-        self._peak[rows], self._origin[rows] = peak, origin
+        self._peak[rows], self._origin[rows], self._raw[rows] = peak, origin, raw
 
     def _prediction_terms(self, frames: Frames, to_points: Array, dt: Array) -> Array:
         p, k = self.params, len(self.points)

@@ -194,3 +194,30 @@ def test_the_published_belief_is_a_valid_message() -> None:
         goal = goal_of(beliefs, frame, predicted, 0.3)
         assert goal is not None
         assert GoalMessage.model_validate(goal.model_dump()) == goal
+
+
+def test_a_one_frame_tracker_jump_is_not_evidence() -> None:
+    """Real trackers jump ~9 cm for one frame and back (kinesis-cc25, every 0.56 s at rest)."""
+    start = np.array(POINTS[3])
+    glitch = start + np.array([0.07, -0.04, 0.03])
+    trace = [start] * 20 + [glitch] + [start] * 5
+
+    def after(params: BeliefParams, hands: list[np.ndarray]) -> np.ndarray:
+        belief = GoalBelief(POINTS, params)
+        for k, hand in enumerate(hands):
+            belief.update(k * DT, tuple(hand))
+        return belief.probabilities
+
+    clean = after(BeliefParams(), [start] * 26)
+    assert np.abs(after(BeliefParams(), trace) - clean).max() < 0.02
+    unguarded = BeliefParams(max_accel_m_s2=1e9)
+    assert np.abs(after(unguarded, trace) - clean).max() > 0.1  # what the guard prevents
+
+
+def test_a_jump_that_stays_is_where_the_hand_now_is() -> None:
+    belief = GoalBelief(POINTS)
+    for k in range(10):
+        belief.update(k * DT, (0.0, 0.0, 0.0))
+    for k in range(10, 16):  # re-localised at point 1 for good: followed within 6 frames
+        belief.update(k * DT, POINTS[1])
+    assert int(np.argmax(belief.probabilities[:-1])) == 1
