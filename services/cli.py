@@ -282,6 +282,20 @@ def bench_gp(
     write_json(result, json_out)
 
 
+@bench_app.command("belief")
+def bench_belief(
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
+    cells: Annotated[list[int] | None, typer.Option("--cells", help="Cells per batch (repeatable).")] = None,
+) -> None:
+    """The goal belief's cost per frame when a batch of N cells' frames is updated at once."""
+    from services.predictor.bench_belief import bench, table
+    from services.provenance import write_json
+
+    result = bench(cells or [1, 10, 100])
+    typer.echo(table(result))
+    write_json(result, json_out)
+
+
 @bench_app.command("cells")
 def bench_cells(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
@@ -322,7 +336,9 @@ def eval_cmd(
     sweep: Annotated[
         list[str] | None,
         typer.Option(
-            help="NAME=V1,V2 (r, alpha, alpha_on, r2_from, window, horizon); repeat for a grid. In-process."
+            help="NAME=V1,V2 (r, alpha, alpha_on, r2_from, commit_p, release_p, commit_rest_max,"
+            " hold_rest_p, safety_weight, stgs_safety_weight, window, horizon); repeat for a grid."
+            " In-process."
         ),
     ] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write every trial here.")] = None,
@@ -439,10 +455,20 @@ def intent_eval(
     ] = None,
     method: Annotated[list[str] | None, typer.Option("--method", help="Method (repeatable).")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the results here.")] = None,
+    figures: Annotated[
+        Path | None, typer.Option(help="Write the accuracy and belief figures (PNG) into this folder.")
+    ] = None,
 ) -> None:
     """How early each method knows where a reach goes: accuracy over the reach, settling, commits."""
     from schemas.scene import DEFAULT_SCENE, load_scene
-    from services.evaluation.intent import METHODS, evaluate, load_intent_trials, read_points, scene_points
+    from services.evaluation.intent import (
+        METHODS,
+        TrialDecisions,
+        evaluate,
+        load_intent_trials,
+        read_points,
+        scene_points,
+    )
     from services.predictor.__main__ import PredictorSettings
     from services.provenance import write_json
     from services.runtime.settings import parse_settings
@@ -453,14 +479,22 @@ def intent_eval(
         raise typer.BadParameter(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
     chosen = read_points(points) if points is not None else scene_points(load_scene(DEFAULT_SCENE))
     predictor = parse_settings(PredictorSettings, [])
+    trials = load_intent_trials(sessions, chosen)
+    timelines: list[TrialDecisions] = []
     result = evaluate(
-        load_intent_trials(sessions, chosen),
+        trials,
         chosen,
         methods,
         model=predictor.model,
         window_s=predictor.window_s,
         horizon_s=predictor.window_s * predictor.horizon_frac,
+        timelines=timelines,
     )
+    if figures is not None:
+        from services.evaluation.intent_figures import figures as draw
+
+        for path in draw(result, trials, timelines, chosen, figures):
+            typer.echo(f"figure: {path}")
     typer.echo(f"{result['trials']} trials; accuracy at fractions of the reach")
     typer.echo("| method | 0.1 | 0.25 | 0.5 | 0.75 | settles (median s after onset) |")
     typer.echo("|---|---|---|---|---|---|")
@@ -469,7 +503,8 @@ def intent_eval(
         accuracy = [r["accuracy"] for r in result["results"] if r["method"] == m]  # type: ignore[attr-defined]
         median = settle[m]["median_s"]
         typer.echo(
-            f"| {m} | " + " | ".join(f"{a:.2f}" for a in accuracy)
+            f"| {m} | "
+            + " | ".join(f"{a:.2f}" for a in accuracy)
             + f" | {'never' if median is None else f'{median:.2f}'} |"
         )
     typer.echo(f"wrong commits (stg): {result['wrong_commit_rate']}; calibration: {result['calibration']}")

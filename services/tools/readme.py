@@ -314,6 +314,37 @@ def timeline(src: Source) -> str:
     return "\n".join([markdown(rows), "", made_by(r)])
 
 
+def intent(src: Source) -> str:
+    """intent-eval on the bundled sessions (and their real kinesis trials alone): accuracy at each
+    fraction of the reach per method, settling, stg's wrong commits, the belief's calibration; and
+    the belief's cost per frame as the predictor pays it (``bench belief``)."""
+    runs = [
+        ("all 35 bundled trials", src.json("intent-bundled.json")),
+        ("kinesis-cc25 (7 real)", src.json("intent-kinesis.json")),
+    ]
+    rows = [["data", "method", "10 %", "25 %", "50 %", "75 %", "settles (median s after onset)"]]
+    for label, r in runs:
+        settle = {x["method"]: x for x in r["settle"]}
+        for k, method in enumerate(dict.fromkeys(x["method"] for x in r["results"])):
+            accuracy = [f"{x['accuracy']:.2f}" for x in r["results"] if x["method"] == method]
+            name = f"**{method}** (default)" if method == r["default_method"] else method
+            median = settle[method]["median_s"]
+            rows.append(
+                [label if k == 0 else "", name, *accuracy, "never" if median is None else f"{median:.2f}"]
+            )
+    lines = [markdown(rows), ""]
+    for label, r in runs:
+        c = r["calibration"]
+        lines.append(
+            f"- {label}: stg wrong commits {r['wrong_commit_rate']['stg']:.1%}; the belief's log loss"
+            f" {c['log_loss']:.2f}, Brier {c['brier']:.2f}."
+        )
+    cost = src.json("belief.json")
+    per = ", ".join(f"{s['median_us']:.0f} µs at {s['cells']}" for s in cost["steps"])
+    lines.append(f"- Cost per frame, a batch of N cells' frames at once (median): {per}.")
+    return "\n".join([*lines, "", made_by(*(r for _, r in runs), cost)])
+
+
 ALPHA_METRICS = (("Td", 2), ("Tr", 2), ("SPd", 2), ("SPr", 2), ("Dh", 3))
 
 
@@ -484,6 +515,14 @@ RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
     "cells": (("results/bench/cells.json", "results/bench/cells-regular.json"), cells),
     "timeline": (("results/bench/timeline-2-11.json",), timeline),
     "alpha": (("results/bench/alpha-readings.json",), alpha_readings),
+    "intent": (
+        (
+            "results/bench/intent-bundled.json",
+            "results/bench/intent-kinesis.json",
+            "results/bench/belief.json",
+        ),
+        intent,
+    ),
     "library": (("results/bench/library.json",), library),
     "eval": (("results/eval/trials.csv", "results/eval/run.json"), eval_headline),
     "replay": (
