@@ -156,6 +156,9 @@ def warm_up(settings: PredictorSettings) -> None:
     make_model(settings.model, settings.cv_samples).predict(
         t, x, None, settings.window_s * settings.horizon_frac
     )
+    beliefs = cell_beliefs(settings)
+    if beliefs is not None:  # the belief's compiled kernel too
+        beliefs.update([TrackFrame("warm-up", 0, float(k), tuple(x[k])) for k in range(2)])
 
 
 def main(argv: Sequence[str] | None = None) -> None:

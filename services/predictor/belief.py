@@ -22,9 +22,8 @@ Goal inference among known goals as a hidden Markov model, one step per frame:
 Bad inputs (NaN, a frame out of order, no gaze, an invalid prediction) skip their term; the
 switching still applies, so missing evidence widens the belief and never breaks it.
 
-``Beliefs`` holds many tracks (one row each) and updates a batch of them in one pass of numpy:
-a predictor serving a hundred cells pays for the arithmetic once per tick, not per frame.
-``GoalBelief`` is one track of it.
+``Beliefs`` holds many tracks (one row each) and updates a batch of them in one compiled call
+(``belief_kernel.py``: a few microseconds a frame); ``GoalBelief`` is one track of it.
 """
 
 from __future__ import annotations
@@ -35,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
+from services.predictor.belief_kernel import PARAMS, update_rows
 
 Array = npt.NDArray[np.float64]
 
@@ -56,6 +57,10 @@ class BeliefParams:
     floor: float = 1e-9  # no state's probability falls below this
     max_accel_m_s2: float = 40.0  # a frame implying more is a tracker jump (a reach peaks ~15)
 
+    def as_array(self) -> Array:
+        """The values in the order the compiled kernel reads them."""
+        return np.array([float(getattr(self, name)) for name in PARAMS])
+
 
 @dataclass(frozen=True)
 class Prediction:
@@ -68,11 +73,6 @@ class Prediction:
 
 
 NAN3 = (math.nan, math.nan, math.nan)
-
-
-def _norm(a: Array) -> Array:
-    """Euclidean norm over the last axis (np.linalg.norm's checks cost more than the sum here)."""
-    return np.sqrt(np.einsum("...i,...i->...", a, a))
 
 
 def _rows(values: Sequence[Sequence[float] | None]) -> Array:
@@ -131,7 +131,8 @@ class Beliefs:
 
     def __init__(self, points: Sequence[Sequence[float]], params: BeliefParams | None = None) -> None:
         self.params = params or BeliefParams()
-        self.points: Array = np.asarray(points, dtype=float).reshape(-1, 3)
+        self._params = self.params.as_array()
+        self.points: Array = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 3))
         self.states = len(self.points) + 1
         self.probabilities: Array = np.zeros((0, self.states))
         self._stamp: Array = np.zeros(0)  # NaN: no frame yet
@@ -171,104 +172,13 @@ class Beliefs:
         self._raw[row] = 0.0
 
     def update(self, frames: Frames) -> Array:
-        """One frame for each track in ``frames`` (each row at most once); their beliefs, (n, S)."""
-        rows = frames.rows
-        if len(np.unique(rows)) != len(rows):
-            raise ValueError("a batch updates each track at most once")
-        ok = np.isfinite(frames.stamps) & np.isfinite(frames.hands).all(axis=1)  # else nothing to learn
-        first = ok & np.isnan(self._stamp[rows])
-        self._stamp[rows[first]], self._hand[rows[first]] = frames.stamps[first], frames.hands[first]
-        step = ok & ~first & (frames.stamps > self._stamp[rows])  # out of order or repeated: ignored
-        if step.any():
-            self._step(frames.take(step))
-        return self.probabilities[rows].copy()
-
-    def _step(self, frames: Frames) -> None:
-        p = self.params
-        rows = frames.rows
-        dt = frames.stamps - self._stamp[rows]
-        raw = (frames.hands - self._hand[rows]) / np.maximum(dt, 1e-3)[:, None]
-        # a tracker glitch: a frame whose own velocity changes faster than a hand can accelerate
-        # (a marker swap, a reflection: real trackers jump ~9 cm for one frame and back) is no
-        # evidence; the bound grows with the time since the last frame taken, so a hand that
-        # stays where it jumped to is taken there within a few frames (0.5 m: 4)
-        jump = _norm(raw - self._raw[rows]) > p.max_accel_m_s2 * np.maximum(dt, 1 / 34)
-        if (~jump).any():
-            self._evidence(frames.take(~jump), raw[~jump])
-
-    def _evidence(self, frames: Frames, raw: Array) -> None:
-        p, k = self.params, len(self.points)
-        rows, stamps, x = frames.rows, frames.stamps, frames.hands
-        dt = np.minimum(stamps - self._stamp[rows], 1.0)  # a long gap is one long switch, not more
-        eps = (1.0 - np.exp(-p.switch_per_s * dt))[:, None]
-        prior = (1.0 - eps) * self.probabilities[rows] + eps / self.states
-        log_l = np.zeros((len(rows), self.states))
-        to_points = _norm(self.points[None] - x[:, None])  # (n, k)
-        before = _norm(self.points[None] - self._hand[rows][:, None])
-        log_l[:, :k] += p.beta * (before - to_points)
-        velocity = self._velocity[rows] + p.smoothing * (
-            (x - self._hand[rows]) / np.maximum(dt, 1e-3)[:, None] - self._velocity[rows]
-        )
-        speed = _norm(velocity)
-        log_l[:, k] += p.beta * dt * (p.rest_speed_m_s - speed)
-        resting = speed < p.rest_speed_m_s
-        peak = np.where(resting, speed, np.maximum(self._peak[rows], speed))
-        nearest = np.argmin(to_points, axis=1)
-        at_point = resting & (to_points[np.arange(len(rows)), nearest] < 2 * p.near_sigma_m)
-        origin = np.where(at_point, nearest, self._origin[rows])
-        if p.near_weight > 0:
-            slowing = np.where(resting, 1.0, 1.0 - speed / np.maximum(peak, 1e-9))
-            sigma = p.near_sigma_m + speed * p.near_tau_s
-            near = -0.5 * (to_points / sigma[:, None]) ** 2
-            weight = (p.near_weight * slowing)[:, None]
-            log_l[:, :k] += weight * near
-            log_l[:, k] += weight[:, 0] * near.max(axis=1)  # at rest by a point: either
-        if p.beta_prediction > 0:
-            log_l += self._prediction_terms(frames, to_points, dt)
-        if p.gaze_weight > 0:
-            log_l += self._gaze_terms(frames, origin)
-        posterior = np.log(prior) + log_l
-        posterior = np.exp(posterior - posterior.max(axis=1, keepdims=True))
-        posterior /= posterior.sum(axis=1, keepdims=True)
-        posterior = np.maximum(posterior, p.floor)
-        self.probabilities[rows] = posterior / posterior.sum(axis=1, keepdims=True)
-        self._stamp[rows], self._hand[rows], self._velocity[rows] = stamps, x, velocity
-        self._peak[rows], self._origin[rows], self._raw[rows] = peak, origin, raw
-
-    def _prediction_terms(self, frames: Frames, to_points: Array, dt: Array) -> Array:
-        p, k = self.params, len(self.points)
-        x, mean, variance, horizon = frames.hands, frames.means, frames.variances, frames.horizons
-        valid = np.ones(len(x), dtype=bool)  # an invalid prediction's values are NaN
-        usable = valid & np.isfinite(mean).all(1) & np.isfinite(variance).all(1) & (horizon > 0)
-        out = np.zeros((len(x), self.states))
-        if not usable.any():
-            return out
-        spread = np.sum(np.maximum(np.nan_to_num(variance), 0.0), axis=1)
-        weight = 1.0 / (1.0 + spread / (3 * p.prediction_sigma_m**2))
-        horizon = np.where(usable, horizon, 1.0)
-        scale = np.where(usable, p.beta_prediction * weight * np.minimum(dt / horizon, 1.0), 0.0)
-        mean = np.where(usable[:, None], mean, x)
-        foreseen = to_points - _norm(self.points[None] - mean[:, None])
-        out[:, :k] = scale[:, None] * foreseen
-        out[:, k] = scale * (p.rest_speed_m_s * horizon - _norm(mean - x))
-        return out
-
-    def _gaze_terms(self, frames: Frames, origin: npt.NDArray[np.int64]) -> Array:
-        p, k = self.params, len(self.points)
-        head, gaze = frames.heads, frames.gazes
-        norm = _norm(gaze)
-        usable = np.isfinite(head).all(1) & np.isfinite(gaze).all(1) & (norm > 1e-9)
-        out = np.zeros((len(head), self.states))
-        if not usable.any():
-            return out
-        direction = np.where(usable[:, None], gaze, 1.0) / np.where(usable, norm, np.sqrt(3))[:, None]
-        rays = self.points[None] - np.where(usable[:, None], head, 0.0)[:, None]
-        cos = np.einsum("nkc,nc->nk", rays, direction) / np.maximum(_norm(rays), 1e-9)
-        angle = np.arccos(np.clip(cos, -1.0, 1.0))
-        informative = usable & (np.argmin(angle, axis=1) != origin)
-        gaze_l = np.where(informative[:, None], -0.5 * (angle / p.gaze_kappa_rad) ** 2, 0.0)
-        out[:, :k] = p.gaze_weight * gaze_l
-        out[:, k] = p.gaze_weight * gaze_l.mean(axis=1)
+        """One frame for each entry of ``frames`` (a track's frames in order); their beliefs, (n, S)."""
+        out = np.empty((len(frames.rows), self.states))
+        update_rows(
+            self.probabilities, self._stamp, self._hand, self._velocity, self._raw, self._peak, self._origin,
+            frames.rows, frames.stamps, frames.hands, frames.heads, frames.gazes, frames.means,
+            frames.variances, frames.horizons, self.points, self._params, out,
+        )  # fmt: skip
         return out
 
 
@@ -356,16 +266,7 @@ class CellBeliefs:
             [f.head for f in frames],
             [f.gaze for f in frames],
         )
-        if len(set(rows)) == len(rows):
-            return self._beliefs.update(batch)
-        out = np.zeros((len(frames), self._beliefs.states))
-        pending = np.arange(len(frames))
-        while len(pending):  # rounds: each cell at most once per round, in its frames' order
-            _, first = np.unique(batch.rows[pending], return_index=True)
-            this = pending[np.sort(first)]
-            out[this] = self._beliefs.update(batch.take(this))
-            pending = np.setdiff1d(pending, this, assume_unique=True)
-        return out
+        return self._beliefs.update(batch)
 
     def forget(self, cell: str) -> None:
         held = self._cells.pop(cell, None)
