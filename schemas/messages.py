@@ -161,10 +161,11 @@ class TargetDecision(Derived):
     """The point the robot should go to for one frame."""
 
     SCHEMA: ClassVar[str] = "TargetDecision"
+    VERSION: ClassVar[int] = 2  # 2: rules "belief" and "hold" (STG, STGS)
     strategy: Name
     point: int
     kind: PointKind
-    rule: Literal["nn", "gp", "gaze", "safe"]
+    rule: Literal["nn", "gp", "gaze", "safe", "belief", "hold"]
     hand_used: Vec3
     fallback: bool = False
     fallback_reason: Text | None = None
@@ -269,12 +270,19 @@ class TrialMetrics(BaseModel):
     )
     deadline_misses: NonNegInt = 0
     latency: dict[Name, HopLatency] = Field(default_factory=dict, max_length=MAX_NAMED)
+    onset_s: float | None = Field(
+        default=None, description="The reach's onset: the first frame 3 cm from the trial's first hand, s."
+    )
+    wrong_commits: NonNegInt = Field(
+        default=0, description="Points other than the final one committed to (rule 'belief') after onset."
+    )
 
 
 class TrialSummary(Message):
     """What the recorder saw of one trial (``recorder/trial``)."""
 
     SCHEMA: ClassVar[str] = "TrialSummary"
+    VERSION: ClassVar[int] = 2  # 2: the metrics' onset_s and wrong_commits
     MAX_BYTES: ClassVar[int] = SUMMARY_MAX_BYTES
     MAX_ARRAY_LEN: ClassVar[int] = MAX_TRIAL_ENTRIES
     MAX_STR_LEN: ClassVar[int] = 4 * MAX_PATH_LEN

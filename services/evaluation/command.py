@@ -33,6 +33,12 @@ SWEEP_FLAGS = {  # sweep name → (service, flag)
     "alpha": ("selector", "--alpha"),
     "alpha_on": ("selector", "--alpha-on"),  # distance | threshold (services.selector.core.AlphaOn)
     "r2_from": ("selector", "--r2-from"),  # predicted | hand (services.selector.core.R2From)
+    "commit_p": ("selector", "--commit-p"),  # STG/STGS (services.selector.goal)
+    "release_p": ("selector", "--release-p"),
+    "commit_rest_max": ("selector", "--commit-rest-max"),
+    "hold_rest_p": ("selector", "--hold-rest-p"),
+    "safety_weight": ("selector", "--safety-weight"),  # STG
+    "stgs_safety_weight": ("selector", "--stgs-safety-weight"),  # STGS
     "window": ("predictor", "--window-s"),
     "horizon": ("predictor", "--horizon-frac"),
 }

@@ -2,9 +2,11 @@
 
 Each run of a ``ReplayPlan`` goes exactly as the five processes take it with nothing dropped
 (DESIGN.md, timing model): the bridge's ``Replay`` of the trial (with its settle tail), the
-predictor core (all active runs' frames fitted as one batch, as the service batches them), the
-selector's ``decide_frame`` with no deadline, the executor core of the cell's mode advanced to
-each frame's stamp, and the recorder's ``TrialBook`` reading the metrics off the same messages.
+predictor core (all active runs' frames fitted as one batch, as the service batches them) and its
+goal belief (``cell_beliefs``/``goal_of``, as the service publishes it), the selector's
+``decision_fields`` with no deadline (and STG's commitment per cell, as the service keeps it),
+the executor core of the cell's mode advanced to each frame's stamp, and the recorder's
+``TrialBook`` reading the metrics off the same messages.
 So its metrics equal the processes' (a test holds them to it) and it is the fast path for sweeps.
 Runs are spread over worker processes; each worker chains the cores of its runs in turn.
 """
@@ -29,11 +31,13 @@ from schemas.messages import (
 )
 from schemas.scene import Scene, load_scene
 from services.executor.__main__ import ExecutorSettings, Robot, event_fields, make_robot, state_fields
-from services.predictor.__main__ import PredictorSettings
+from services.predictor.__main__ import PredictorSettings, cell_beliefs, goal_of
+from services.predictor.belief import CellBeliefs
 from services.predictor.core import InputError, Prediction, PredictorCore, Sample, make_model
 from services.recorder.core import TrialBook
 from services.runtime.settings import parse_settings
 from services.selector.__main__ import SelectorSettings, decision_fields
+from services.selector.commitments import Commitments
 from services.tracker_bridge.core import Replay
 from services.tracker_bridge.plan import PlanRun, ReplayPlan
 from services.tracker_bridge.sessions import SessionFile, load_session, trial_events
@@ -55,13 +59,21 @@ class RunResult:
     metrics: TrialMetrics | None
     frames: list[TrackerFrame]
     predictions: list[Prediction | None]
+    decisions: list[tuple[int, str]]  # each frame's decided point and rule (kept with the frames)
 
 
 class _Run:
     """One cell's chain of cores."""
 
-    def __init__(self, run: PlanRun, session: SessionFile, plan: ReplayPlan, chain: _Chain) -> None:
-        self.run, self.chain = run, chain
+    def __init__(
+        self,
+        run: PlanRun,
+        session: SessionFile,
+        plan: ReplayPlan,
+        chain: _Chain,
+        beliefs: CellBeliefs | None,
+    ) -> None:
+        self.run, self.chain, self.beliefs = run, chain, beliefs
         self.messages = Replay(run.cell).run(trial_events(session, run.trial, plan.settle_s))
         self.strategy = chain.selector.strategy_of(run.cell)
         self.robot: Robot = make_robot(chain.executor, chain.scene, chain.library, run.cell)
@@ -69,6 +81,8 @@ class _Run:
         self.info: TrialInfo | None = None
         self.frames: list[TrackerFrame] = []
         self.predictions: list[Prediction | None] = []
+        self.decisions: list[tuple[int, str]] = []
+        self.commitments = Commitments()  # STG's, for this run's one cell
         self.done = False
 
     def next_frame(self) -> TrackerFrame | None:
@@ -101,12 +115,17 @@ class _Run:
             None
             if prediction is None
             else HandPrediction.model_construct(
-                **lineage, valid=prediction.valid, mean=prediction.mean, variance=prediction.variance
+                **lineage,
+                valid=prediction.valid,
+                mean=prediction.mean,
+                variance=prediction.variance,
+                goal=goal_of(self.beliefs, frame, prediction, chain.horizon_s),
             )
         )
         decided, _ = decision_fields(
-            self.strategy, frame, prediction_message, None, chain.scene, chain.params
+            self.strategy, frame, prediction_message, None, chain.scene, chain.params, self.commitments
         )
+        self.decisions.append((decided["point"], decided["rule"]))
         self.book.add(TargetDecision.model_construct(**lineage, **decided))
         try:
             snap = self.robot.step(frame.stamp, decided["point"])
@@ -120,10 +139,12 @@ class _Run:
         assert self.book is not None and self.info is not None
         if hasattr(self.robot, "close"):
             self.robot.close()
+        if self.beliefs is not None:
+            self.beliefs.forget(self.run.cell)
         metrics = self.book.metrics(self.chain.interaction, self.chain.safe_ids)
         if metrics is not None:
             metrics = metrics.model_copy(update={"latency": {}})  # no transport in one process
-        return RunResult(self.run, self.info, metrics, self.frames, self.predictions)
+        return RunResult(self.run, self.info, metrics, self.frames, self.predictions, self.decisions)
 
 
 class _Chain:
@@ -137,15 +158,14 @@ class _Chain:
         self.executor = parse_settings(ExecutorSettings, list(args.executor))
         self.scene: Scene = load_scene(self.selector.scene)
         self.params = self.selector.params()
+        self.horizon_s = self.predictor.window_s * self.predictor.horizon_frac
         self.library = load_library(self.executor)
         self.interaction = {p.id: p.position for p in self.scene.interaction}
         self.safe_ids = frozenset(p.id for p in self.scene.safe)
 
     def predictor_core(self) -> PredictorCore:
         s = self.predictor
-        return PredictorCore(
-            lambda: make_model(s.model, s.cv_samples), s.window_s, s.window_s * s.horizon_frac
-        )
+        return PredictorCore(lambda: make_model(s.model, s.cv_samples), s.window_s, self.horizon_s)
 
 
 _CHAINS: dict[ServiceArgs, _Chain] = {}
@@ -158,6 +178,7 @@ def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[Run
     if chain is None:
         chain = _CHAINS[args] = _Chain(args)
     predictor = chain.predictor_core()
+    beliefs = cell_beliefs(chain.predictor)  # None unless the predictor's goal_belief is on
     for path in {r.session for r in plan.runs} - set(_SESSIONS):
         _SESSIONS[path] = load_session(path)
     sessions = _SESSIONS
@@ -170,7 +191,7 @@ def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[Run
             run = next(pending, None)
             if run is None:
                 return
-            active.append(_Run(run, sessions[run.session], plan, chain))
+            active.append(_Run(run, sessions[run.session], plan, chain, beliefs))
 
     fill()
     while active:
@@ -181,7 +202,7 @@ def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[Run
         for run in [r for r in active if r.done]:
             result = run.result()
             if not keep_frames:
-                result.frames, result.predictions = [], []
+                result.frames, result.predictions, result.decisions = [], [], []
             results.append(result)
         active = [r for r in active if not r.done]
         fill()

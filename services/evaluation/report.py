@@ -4,7 +4,8 @@ and figures like its Figs. 13 and 15–21 (matplotlib, PNG).
 Cells are mean (sd) over trials; the best strategy of a column is bold (lowest Td, Tr, Dr;
 highest SPd, SPr, Dh). A trial in which the strategy never settled on the final point (Td) or the
 robot never arrived (Tr) leaves that cell out of the mean, and the count of such trials is marked
-(``†n``). The paper's own figures sit under each table for comparison.
+(``†n``). STG and STGS (beyond the paper) are in every table. The paper's own figures sit under
+each table for comparison.
 """
 
 from __future__ import annotations
@@ -33,20 +34,22 @@ class TableSpec:
     paper: dict[str, tuple[float, ...]]  # the paper's means, same columns
 
 
+STG = ("STG", "STGS")  # beyond the paper, in every table
 TABLES = (
-    TableSpec(4, "Efficiency without safety, trajectory 2→11", ("STA", "STB"), ("Td", "Tr", "Dr"), (2, 11),
-              {"STA": (7.66, 12.99, 1.24), "STB(EGP)": (7.46, 12.85, 1.24)}),
-    TableSpec(5, "Detection with safety, trajectory 2→11", ("STC", "STD", "STV"), ("Td", "SPd", "Tr", "Dr"),
-              (2, 11), {"STC": (7.87, 2.00, 11.37, 1.38), "STD(EGP)": (8.10, 2.00, 11.26, 1.38)}),
-    TableSpec(6, "Safety of the robot's motion, trajectory 2→11", ("STC", "STD", "STV"), ("SPd", "SPr", "Dh"),
-              (2, 11), {"STC": (2.00, 1.00, 0.95), "STD(EGP)": (2.00, 1.00, 0.95)}),
-    TableSpec(7, "Efficiency, all trials", ("STA", "STB"), ("Td", "Tr", "Dr"), None,
+    TableSpec(4, "Efficiency without safety, trajectory 2→11", ("STA", "STB", *STG), ("Td", "Tr", "Dr"),
+              (2, 11), {"STA": (7.66, 12.99, 1.24), "STB(EGP)": (7.46, 12.85, 1.24)}),
+    TableSpec(5, "Detection with safety, trajectory 2→11", ("STC", "STD", "STV", *STG),
+              ("Td", "SPd", "Tr", "Dr"), (2, 11),
+              {"STC": (7.87, 2.00, 11.37, 1.38), "STD(EGP)": (8.10, 2.00, 11.26, 1.38)}),
+    TableSpec(6, "Safety of the robot's motion, trajectory 2→11", ("STC", "STD", "STV", *STG),
+              ("SPd", "SPr", "Dh"), (2, 11), {"STC": (2.00, 1.00, 0.95), "STD(EGP)": (2.00, 1.00, 0.95)}),
+    TableSpec(7, "Efficiency, all trials", ("STA", "STB", *STG), ("Td", "Tr", "Dr"), None,
               {"STA": (6.54, 10.92, 0.80), "STB(EGP)": (6.36, 10.62, 0.80)}),
-    TableSpec(8, "Safety, all trials", ("STC", "STD", "STV"), ("SPd", "SPr", "Dh"), None,
+    TableSpec(8, "Safety, all trials", ("STC", "STD", "STV", *STG), ("SPd", "SPr", "Dh"), None,
               {"STC": (1.86, 0.57, 0.82), "STD(EGP)": (2.57, 1.29, 0.96)}),
-    TableSpec(9, "Efficiency with eye gaze, all trials", ("STE", "STF"), ("Td", "Tr", "Dr"), None,
+    TableSpec(9, "Efficiency with eye gaze, all trials", ("STE", "STF", *STG), ("Td", "Tr", "Dr"), None,
               {"STE": (6.66, 10.15, 1.30), "STF(EGP)": (6.80, 9.99, 1.36)}),
-    TableSpec(10, "Safety with eye gaze, all trials", ("STE", "STF"), ("SPd", "SPr", "Dh"), None,
+    TableSpec(10, "Safety with eye gaze, all trials", ("STE", "STF", *STG), ("SPd", "SPr", "Dh"), None,
               {"STE": (1.71, 1.14, 0.86), "STF(EGP)": (2.14, 1.43, 0.97)}),
 )  # fmt: skip
 
@@ -75,11 +78,14 @@ def _select(trials: Sequence[Trial], spec: TableSpec, mode: str) -> list[Trial]:
 
 
 def table_rows(trials: Sequence[Trial], spec: TableSpec, mode: str) -> list[list[str]]:
-    """Header row, then one row per strategy: mean (sd) per metric, the best bold."""
+    """Header row, then one row per strategy of the table the evaluation ran (in any trial): mean
+    (sd) per metric, the best bold."""
     chosen = _select(trials, spec, mode)
+    ran = {t["strategy"] for t in trials}
+    strategies = [s for s in spec.strategies if s in ran]
     means: dict[tuple[str, str], float] = {}
     cells: dict[tuple[str, str], str] = {}
-    for s in spec.strategies:
+    for s in strategies:
         for m in spec.metrics:
             known, missing = _values(chosen, s, m)
             if not known:
@@ -89,16 +95,16 @@ def table_rows(trials: Sequence[Trial], spec: TableSpec, mode: str) -> list[list
             means[(s, m)] = mean
             cells[(s, m)] = f"{mean:.2f} ({sd:.2f})" + (f" †{missing}" if missing else "")
     for m in spec.metrics:
-        ranked = [(means[(s, m)], s) for s in spec.strategies if (s, m) in means]
+        ranked = [(means[(s, m)], s) for s in strategies if (s, m) in means]
         if len(ranked) > 1:
             best = min(ranked)[0] if LOWER_IS_BETTER[m] else max(ranked)[0]
             winners = [s for v, s in ranked if math.isclose(v, best, abs_tol=5e-3)]
             if len(winners) < len(ranked):
                 for s in winners:
                     cells[(s, m)] = f"**{cells[(s, m)]}**"
-    n = {s: sum(t["strategy"] == s for t in chosen) for s in spec.strategies}
+    n = {s: sum(t["strategy"] == s for t in chosen) for s in strategies}
     rows = [["ST", "trials", *spec.metrics]]
-    rows += [[s, str(n[s]), *(cells[(s, m)] for m in spec.metrics)] for s in spec.strategies]
+    rows += [[s, str(n[s]), *(cells[(s, m)] for m in spec.metrics)] for s in strategies]
     return rows
 
 

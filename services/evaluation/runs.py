@@ -12,11 +12,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from services.evaluation.inprocess import ServiceArgs
-from services.selector.core import STRATEGIES
+from services.selector.core import NEEDS_BELIEF, STRATEGIES
 from services.tracker_bridge.plan import PlanRun, ReplayPlan
 from services.tracker_bridge.sessions import SessionFile
 
-ALL_STRATEGIES = tuple(STRATEGIES)  # STA–STF (the paper's) and STV (beyond it)
+ALL_STRATEGIES = tuple(STRATEGIES)  # STA–STF (the paper's), STV, STG and STGS (beyond it)
 MODES = ("complete", "preempt")
 SETTLE_S = 3.0  # each trial's last frame held this long: a robot on its way arrives (latest here: 1.9 s)
 
@@ -52,12 +52,14 @@ def service_args(
 ) -> ServiceArgs:
     """The flags that make one selector and one executor serve every run of a plan: per-cell
     strategy and mode, no prediction deadline (every frame waits for its prediction), the arm
-    advanced by the frames' clock. ``overrides`` adds flags per service (sweeps)."""
+    advanced by the frames' clock, and the predictor's goal belief when STG or STGS runs.
+    ``overrides`` adds flags per service (sweeps)."""
     extra = overrides or {}
     strategy_cells = json.dumps({f"{s.lower()}-*": s for s in strategies})
     mode_cells = json.dumps({f"*-{m}-*": m for m in modes})
+    belief = ("--goal-belief",) if set(strategies) & NEEDS_BELIEF else ()
     return ServiceArgs(
-        predictor=tuple(extra.get("predictor", [])),
+        predictor=(*belief, *extra.get("predictor", [])),
         selector=("--deadline-ms", "0", "--cell-strategies", strategy_cells, *extra.get("selector", [])),
         executor=("--clock", "frames", "--cell-modes", mode_cells, *extra.get("executor", [])),
     )

@@ -95,7 +95,7 @@ class TrialBook:
         assert trace is not None
         self.hops.add(message)
         if isinstance(message, TrackerFrame):
-            trace.last_hand = message.hand
+            trace.hand(message.stamp, message.hand)
         elif isinstance(message, TargetDecision):
             trace.decisions.append(
                 DecisionRecord(

@@ -12,6 +12,8 @@
 - **SPr**: distinct safe points the robot passed through before Tr: ends of completed segments and
   the safe points a completed library route goes by.
 - **Dh**: mean prop to human-sphere distance over the frames from the start to Tr (or the end).
+- **wrong_commits** (STG, STGS): the points other than the final one the strategy committed to
+  (rule "belief") at or after the reach's onset, the first frame 3 cm from the trial's first hand.
 
 The final point is the trial's ``to_point``; a trial without one takes the interaction point
 nearest the last hand position.
@@ -62,13 +64,26 @@ class EventRecord:
     via: tuple[int, ...] = ()
 
 
+ONSET_M = 0.03  # the reach begins at the first frame this far from the trial's first hand
+
+
 @dataclass
 class TrialTrace:
     """One trial of one cell, in arrival order of its frames."""
 
+    def hand(self, stamp: float, position: Vec3) -> None:
+        """A frame's hand: the last one, and the reach's onset once it has moved ONSET_M."""
+        self.last_hand = position
+        if self.first_hand is None:
+            self.first_hand = position
+        elif self.onset_stamp is None and math.dist(position, self.first_hand) >= ONSET_M:
+            self.onset_stamp = stamp
+
     start_stamp: float
     to_point: int | None = None
     last_hand: Vec3 | None = None
+    first_hand: Vec3 | None = None
+    onset_stamp: float | None = None  # the first frame ONSET_M from first_hand
     decisions: list[DecisionRecord] = field(default_factory=list)
     states: list[StateRecord] = field(default_factory=list)
     events: list[EventRecord] = field(default_factory=list)
@@ -183,6 +198,12 @@ def trial_metrics(
     reasons = Counter(
         reason for d in trace.decisions if d.fallback_reason for reason in d.fallback_reason.split("; ")
     )
+    onset = trace.onset_stamp
+    wrong = {
+        d.point
+        for d in trace.decisions
+        if d.rule == "belief" and d.point != final and onset is not None and d.stamp >= onset
+    }
     strategies = {d.strategy for d in trace.decisions} - {None}
     modes = {s.mode for s in trace.states} - {None}
     return TrialMetrics(
@@ -202,4 +223,6 @@ def trial_metrics(
         fallbacks=reason_counts(reasons),
         deadline_misses=reasons.get("deadline", 0),
         latency=hop_summary(trace.latency_s),
+        onset_s=None if onset is None else onset - trace.start_stamp,
+        wrong_commits=len(wrong),
     )

@@ -9,12 +9,14 @@ does not wait at all while no predictor's liveliness token is up for its cell, o
 cell's predictor is silent (a token with no predictions behind it: see ``pairing.py``). A
 prediction that came is checked against its frame first (``guards.py``: stamp, frame_seq, reach,
 workspace); one refused is not used. Every frame decided without its prediction is decided by the
-strategy's no-prediction counterpart (STB→STA, STD→STC, STF→STE, STV→STC), marked as a fallback
-with its reason (``core.Fallback``) and counted: ``fallbacks`` and ``deadline_misses`` in the
-status, and per reason in its ``extra`` (``fallback_<reason>``).
+strategy's no-prediction counterpart (STB→STA, STD→STC, STF→STE, STV→STC, STG→STC, STGS→STC;
+STG and STGS also when the prediction carries no goal belief), marked as a fallback with its
+reason (``core.Fallback``) and counted: ``fallbacks`` and ``deadline_misses`` in the status, and
+per reason in its ``extra`` (``fallback_<reason>``). STG's commitment is kept per cell
+(``commitments.py``), begun anew with each trial.
 
 Serving ``*``, a cell idle for ``idle_cell_s`` is forgotten (``Node.on_cell_expired``): its
-pairing state, strategy and publisher go; if it comes back its targets count from seq 0 again
+pairing state, strategy, STG commitment and publisher go; if it comes back its targets count from seq 0 again
 from a new publisher.
 """
 
@@ -36,7 +38,9 @@ from services.runtime import Node, Received
 from services.runtime.cells import for_cell
 from services.runtime.service import answer, serve
 from services.runtime.settings import ServiceSettings, settings_config
+from services.selector.commitments import Commitments
 from services.selector.core import (
+    NEEDS_BELIEF,
     NEEDS_PREDICTION,
     STRATEGIES,
     AlphaOn,
@@ -55,7 +59,7 @@ REFUSAL_LOG_S = 5.0  # a refused prediction is logged once per reason in this lo
 
 class SelectorSettings(ServiceSettings):
     model_config = settings_config("selector")
-    strategy: Literal["STA", "STB", "STC", "STD", "STE", "STF", "STV"] = "STD"
+    strategy: Literal["STA", "STB", "STC", "STD", "STE", "STF", "STV", "STG", "STGS"] = "STD"
     scene: Path = DEFAULT_SCENE
     r: float = Field(default=Params.r, gt=0, description="Hand threshold r, m (paper: 0.2).")
     alpha: float = Field(default=Params.alpha, gt=0, description="Scaling α (paper: 0.8).")
@@ -75,6 +79,45 @@ class SelectorSettings(ServiceSettings):
     sure_z: float = Field(default=Params.sure_z, gt=0, description="STV: z of a sure prediction.")
     commit_r: float = Field(
         default=Params.commit_r, gt=0, description="STV: commit radius of a sure prediction, m."
+    )
+    commit_p: float = Field(
+        default=Params.commit_p,
+        gt=0,
+        lt=1,
+        description="STG/STGS: commit to the most probable point once its probability (given that the"
+        " hand reaches) passes this.",
+    )
+    release_p: float = Field(
+        default=Params.release_p,
+        gt=0,
+        lt=1,
+        description="STG/STGS: a commitment no longer the most probable point stands while it keeps"
+        " this (hysteresis; at most commit_p).",
+    )
+    commit_rest_max: float = Field(
+        default=Params.commit_rest_max,
+        gt=0,
+        le=1,
+        description="STG/STGS: commit only while the belief's 'not reaching' is at most this.",
+    )
+    hold_rest_p: float = Field(
+        default=Params.hold_rest_p,
+        gt=0,
+        le=1,
+        description="STG/STGS, uncommitted: a hand at rest ('not reaching' at least this) within r"
+        " (α applied) of a point holds that point.",
+    )
+    safety_weight: float = Field(
+        default=Params.safety_weight,
+        ge=0,
+        description="STG, uncommitted: it keeps going where it goes unless a safe point saves expected"
+        " time to the final point, counting this many s per m of its distance to the person.",
+    )
+    stgs_safety_weight: float = Field(
+        default=Params.stgs_safety_weight,
+        ge=0,
+        description="STGS: STG's safety_weight, leaning to safety (a route by a safe point far from"
+        " the person over the fastest one).",
     )
     deadline_ms: float = Field(
         default=20.0,
@@ -135,6 +178,8 @@ class SelectorSettings(ServiceSettings):
     def _wait_bounded(self) -> SelectorSettings:
         if self.deadline_ms > self.max_wait_ms:
             raise ValueError(f"deadline_ms {self.deadline_ms} exceeds max_wait_ms {self.max_wait_ms}")
+        if self.release_p > self.commit_p:
+            raise ValueError(f"release_p {self.release_p} exceeds commit_p {self.commit_p}")
         return self
 
     def params(self) -> Params:
@@ -146,6 +191,12 @@ class SelectorSettings(ServiceSettings):
             self.commit_r,
             self.alpha_on,
             self.r2_from,
+            self.commit_p,
+            self.release_p,
+            self.commit_rest_max,
+            self.hold_rest_p,
+            self.safety_weight,
+            self.stgs_safety_weight,
         )
 
     def wait_s(self) -> float:
@@ -170,18 +221,27 @@ def decision_fields(
     missing: str | None,
     scene: Scene,
     params: Params,
+    commitments: Commitments | None = None,
 ) -> tuple[dict[str, Any], tuple[str, ...]]:
     """The ``TargetDecision`` for ``frame`` and its prediction (None: missing, for ``missing``),
-    as fields (the evaluation's in-process chain records the same), and why it is a fallback."""
+    as fields (the evaluation's in-process chain records the same), and why it is a fallback.
+    ``commitments``: STG's per cell, read and updated (None: STG decides uncommitted each frame)."""
     usable = prediction is not None and prediction.valid and strategy in NEEDS_PREDICTION
+    trial = (frame.session, frame.trial)
+    kept = commitments if strategy in NEEDS_BELIEF else None
     inputs = Inputs(
         hand=frame.hand,
         predicted=prediction.mean if usable and prediction is not None else None,
         predicted_variance=prediction.variance if usable and prediction is not None else None,
         gaze_origin=frame.head_position,
         gaze_direction=frame.gaze_direction,
+        goal=prediction.goal if usable and prediction is not None else None,
+        committed=kept.previous(frame.cell, trial) if kept is not None else None,
+        target=kept.target(frame.cell, trial) if kept is not None else None,
     )
     decision, reasons = decide_frame(strategy, inputs, missing, scene, params)
+    if kept is not None:
+        kept.record(frame.cell, trial, decision.rule, decision.point)
     fields = {
         "strategy": strategy,
         "point": decision.point,
@@ -205,6 +265,7 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
     params = settings.params()
     reach = settings.reach(scene)
     strategies: dict[str, str] = {}  # cell → its strategy
+    commitments = Commitments()  # cell → STG's last commitment
 
     def strategy(cell: str) -> str:
         name = strategies.get(cell)
@@ -232,7 +293,9 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         prediction, missing, refusal = screened(frame, ready.prediction, ready.missing, reach)
         if refusal is not None:
             refused(keys.PREDICTOR_HAND.key(frame.cell), refusal)
-        fields, reasons = decision_fields(strategy(frame.cell), frame, prediction, missing, scene, params)
+        fields, reasons = decision_fields(
+            strategy(frame.cell), frame, prediction, missing, scene, params, commitments
+        )
         node.deadline_misses += Fallback.DEADLINE in reasons
         node.fallbacks += bool(reasons)
         by_reason.update(r for r in reasons if r in FALLBACKS)
@@ -271,6 +334,7 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         for ready in pairing.forget(cell, time.monotonic()):
             publish(ready)
         strategies.pop(cell, None)  # after publish, which looks it up
+        commitments.forget(cell)
 
     node.status_extra = lambda: {
         "strategy": settings.strategy if not settings.cell_strategies else "per cell",
@@ -278,7 +342,11 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         "silent_predictor_cells": pairing.silent_cells(),
         "waiting_frames": pairing.waiting(),
         **(
-            {"pairing_cells": pairing.cells(), "strategy_cells": len(strategies)}
+            {
+                "pairing_cells": pairing.cells(),
+                "strategy_cells": len(strategies),
+                "commitment_cells": len(commitments),
+            }
             if settings.cell == "*"
             else {}
         ),

@@ -1,6 +1,7 @@
 """Selector core: which scene point the robot should go to (paper §IV-C, Algorithms 2–5).
 
-STA–STF are the paper's; STV (Sure GP-NN) goes beyond it and uses the predictive variance.
+STA–STF are the paper's; STV (Sure GP-NN) goes beyond it and uses the predictive variance; STG
+(goal belief) and STGS (STG leaning to safety) go beyond it and read the predictor's goal belief.
 
 The six strategies are pure functions over plain values: the hand, the predicted hand (None when
 there is no prediction), the gaze ray (None when the frame has none), the scene and ``Params``.
@@ -22,9 +23,10 @@ applies is the setting ``AlphaOn``: on the threshold (d < α·r, an interior poi
 0.16 m: the text's intent, the default) or on the distance as written (d·α < r, up to r/α =
 0.25 m: the opposite). ``within`` applies it, for STD, STF and STV alike. A strategy that needs a
 prediction and gets none decides as its no-prediction counterpart
-(``WITHOUT_PREDICTION``: STB→STA, STD→STC, STF→STE, STV→STC); one that needs gaze and gets none
-(or no point within λ) decides as its gaze-free counterpart (STE→STC, STF→STD). Either way
-``Decision.note`` says so.
+(``WITHOUT_PREDICTION``: STB→STA, STD→STC, STF→STE, STV→STC, STG→STC, STGS→STC), STG and STGS
+also when the prediction carries no goal belief over the scene's points; one that needs gaze and
+gets none (or no point within λ) decides as its gaze-free counterpart (STE→STC, STF→STD). Either
+way ``Decision.note`` says so.
 """
 
 from __future__ import annotations
@@ -35,10 +37,14 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Literal
 
-from schemas.messages import PointKind, Vec3
-from schemas.scene import Scene, ScenePoint
+import numpy as np
+import numpy.typing as npt
 
-Rule = Literal["nn", "gp", "gaze", "safe"]
+from schemas.messages import GoalBelief, PointKind, Vec3
+from schemas.scene import Scene, ScenePoint
+from services.selector.goal import GoalParams, committed_point, hedge, reaching
+
+Rule = Literal["nn", "gp", "gaze", "safe", "belief", "hold"]
 
 
 class Fallback(StrEnum):
@@ -51,6 +57,7 @@ class Fallback(StrEnum):
     PREDICTION_NOT_VALID = "prediction_not_valid"  # it came, flagged not valid by the predictor
     STALE_PREDICTION = "stale_prediction"  # it came, but answers another frame (stamp, frame_seq, cell)
     IMPLAUSIBLE_PREDICTION = "implausible_prediction"  # it came, but no hand could be there (guards.py)
+    NO_GOAL_BELIEF = "no_goal_belief"  # STG/STGS: it came without a belief over the scene's points
 
 
 class AlphaOn(StrEnum):
@@ -91,6 +98,13 @@ class Params:
     commit_r: float = 0.4  # STV: radius (α applied as to r) within which a sure prediction commits, m
     alpha_on: AlphaOn = AlphaOn.THRESHOLD  # README, Selection: measured on the bundled sessions
     r2_from: R2From = R2From.HAND
+    # STG and STGS (services/selector/goal.py); defaults from the sweep (README, Selection)
+    commit_p: float = 0.7  # commit once the most probable point has this (given reaching)
+    release_p: float = 0.3  # a commitment no longer most probable stands while it keeps this
+    commit_rest_max: float = 0.5  # commit only while "not reaching" is at most this
+    hold_rest_p: float = 0.5  # uncommitted, a hand this surely at rest within r holds its point
+    safety_weight: float = 0.0  # STG: s per m of the hedge's distance to the person
+    stgs_safety_weight: float = 8.0  # STGS: the same, leaning to safety (the sweep, README)
 
     def __post_init__(self) -> None:
         values = (self.r, self.alpha, self.gaze_lambda_max, self.sure_z, self.commit_r)
@@ -99,6 +113,14 @@ class Params:
         # a plain string ("threshold", as settings and tests may give) is read as its member
         object.__setattr__(self, "alpha_on", AlphaOn(self.alpha_on))
         object.__setattr__(self, "r2_from", R2From(self.r2_from))
+        self.goal_params(self.stgs_safety_weight)  # GoalParams checks the STG parameters
+        self.goal_params(self.safety_weight)
+
+    def goal_params(self, safety_weight: float) -> GoalParams:
+        """STG's commitment and hedge with this safety weight (STG's or STGS's)."""
+        return GoalParams(
+            self.commit_p, self.release_p, self.commit_rest_max, self.hold_rest_p, safety_weight
+        )
 
 
 def within(d: float, radius: float, params: Params) -> bool:
@@ -125,6 +147,9 @@ class Inputs:
     predicted_variance: Vec3 | None = None  # per axis, m², at the horizon
     gaze_origin: Vec3 | None = None
     gaze_direction: Vec3 | None = None  # unit vector
+    goal: GoalBelief | None = None  # the prediction's goal belief (STG, STGS)
+    committed: int | None = None  # the point id STG committed to at the cell's previous frame
+    target: int | None = None  # the point the cell's previous frame decided (STG: where it heads)
 
 
 def nearest(points: tuple[ScenePoint, ...], p: Vec3) -> tuple[ScenePoint, float]:
@@ -171,8 +196,11 @@ def _as(decision: Decision, note: str) -> Decision:
 
 # the strategy each one decides as when its prediction is missing (DESIGN.md, real-time mode); the
 # strategies read it, so the fallback the README documents is this table and nothing else
-WITHOUT_PREDICTION: dict[str, str] = {"STB": "STA", "STD": "STC", "STF": "STE", "STV": "STC"}
+WITHOUT_PREDICTION: dict[str, str] = {
+    "STB": "STA", "STD": "STC", "STF": "STE", "STV": "STC", "STG": "STC", "STGS": "STC",
+}  # fmt: skip
 NEEDS_PREDICTION: frozenset[str] = frozenset(WITHOUT_PREDICTION)
+NEEDS_BELIEF: frozenset[str] = frozenset({"STG", "STGS"})  # the prediction's goal belief, that is
 
 
 def _without_prediction(name: str, inputs: Inputs, scene: Scene, params: Params) -> Decision:
@@ -284,6 +312,65 @@ def strategy_stv(inputs: Inputs, scene: Scene, params: Params = Params()) -> Dec
     return Decision(safe_point_for(scene, p_nn.position).id, "safe", "safe", inputs.hand)
 
 
+def belief_over(scene: Scene, goal: GoalBelief | None) -> npt.NDArray[np.float64] | None:
+    """The belief as ``goal.py`` reads it: a probability per interaction point of the scene, in
+    ``scene.interaction``'s order (0 for a point the belief has not), then "not reaching". Points
+    the scene has not are left out; None without a belief or when none of its points is the scene's."""
+    if goal is None:
+        return None
+    by_id = dict(zip(goal.points, goal.probabilities, strict=True))
+    if not any(p.id in by_id for p in scene.interaction):
+        return None
+    return np.array([*(by_id.get(p.id, 0.0) for p in scene.interaction), goal.not_reaching])
+
+
+def _strategy_goal(name: str, safety_weight: float, inputs: Inputs, scene: Scene, params: Params) -> Decision:
+    """STG and STGS: the committed point, else a resting hand's point, else the hedge safe point."""
+    if inputs.predicted is None:
+        return _without_prediction(name, inputs, scene, params)
+    probabilities = belief_over(scene, inputs.goal)
+    if probabilities is None:
+        counterpart = WITHOUT_PREDICTION[name]
+        return _as(STRATEGIES[counterpart](inputs, scene, params), f"no goal belief: as {counterpart}")
+    goal = params.goal_params(safety_weight)
+    points = scene.interaction
+    ids = [p.id for p in points]
+    previous = ids.index(inputs.committed) if inputs.committed in ids else None
+    committed = committed_point(probabilities, previous, goal)
+    if committed is not None:  # (a) sure enough of the point, or not unsure enough to let it go
+        return Decision(points[committed].id, "interaction", "belief", inputs.hand)
+    p_nn, d_hand = nearest(points, inputs.hand)
+    if float(probabilities[-1]) >= goal.hold_rest_p and within(d_hand, params.r, params):
+        return Decision(p_nn.id, "interaction", "nn", inputs.hand)  # (b) the person touches it
+    safe = scene.safe
+    held = next((p for p in scene.points if p.id == inputs.target), None)
+    best = hedge(
+        reaching(probabilities),
+        np.array([p.position for p in points]),
+        np.array([p.position for p in safe]),
+        [scene.human_distance(p.position) for p in safe],
+        goal,
+        None if held is None else (np.array(held.position), scene.human_distance(held.position)),
+    )
+    if best is None and held is not None:  # (c) keep going where it goes: a detour costs more
+        return Decision(held.id, held.kind, "hold", inputs.hand)
+    return Decision(safe[best or 0].id, "safe", "safe", inputs.hand)  # (d) wait where it costs least
+
+
+def strategy_stg(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STG, goal belief (beyond the paper): the point the belief commits to (``goal.py``, with
+    hysteresis: ``inputs.committed`` is the frame before's), else a hand resting within r (α
+    applied) of a point holds it, else the safe point of least expected time to the final point
+    under the belief, less ``safety_weight`` s per m of its distance to the person. Without a
+    prediction, or a prediction without a belief over the scene's points, it decides as STC."""
+    return _strategy_goal("STG", params.safety_weight, inputs, scene, params)
+
+
+def strategy_stgs(inputs: Inputs, scene: Scene, params: Params = Params()) -> Decision:
+    """STGS: STG with its safety-leaning weight, ``stgs_safety_weight``."""
+    return _strategy_goal("STGS", params.stgs_safety_weight, inputs, scene, params)
+
+
 Strategy = Callable[[Inputs, Scene, Params], Decision]
 STRATEGIES: dict[str, Strategy] = {
     "STA": strategy_sta,
@@ -293,6 +380,8 @@ STRATEGIES: dict[str, Strategy] = {
     "STE": strategy_ste,
     "STF": strategy_stf,
     "STV": strategy_stv,
+    "STG": strategy_stg,
+    "STGS": strategy_stgs,
 }
 
 
@@ -309,12 +398,15 @@ def decide_frame(
     """One frame's decision and why it is a fallback (empty: the strategy had its full input).
 
     ``inputs.predicted`` is None when the frame's prediction is missing, not valid or refused;
-    ``missing`` says why (a ``Fallback``; None: it came but was not valid).
+    ``missing`` says why (a ``Fallback``; None: it came but was not valid). STG and STGS with a
+    prediction but no belief over the scene's points: ``no_goal_belief``.
     """
     decision = get_strategy(strategy)(inputs, scene, params)
     reasons: list[str] = []
     if strategy in NEEDS_PREDICTION and inputs.predicted is None:
         reasons.append(missing or Fallback.PREDICTION_NOT_VALID)
+    elif strategy in NEEDS_BELIEF and belief_over(scene, inputs.goal) is None:
+        reasons.append(Fallback.NO_GOAL_BELIEF)
     if decision.note is not None:
         reasons.append(decision.note)
     return decision, tuple(reasons)

@@ -7,10 +7,11 @@ its commitment). STG commits to the most probable point once its probability pas
 point stays the most probable or keeps at least ``release_p``, and moves to another point only
 when that one passes ``commit_p`` — one noisy frame does not undo it.
 
-**The hedge.** Uncommitted, the robot waits at the safe point that minimises the expected time to
-the final point under the belief, E_q[|s − g|] / ``speed_m_s``, minus ``safety_weight`` seconds
-per metre of the safe point's distance to the person (STGS weighs it). A hand resting within r of
-a point (the person touching it) keeps the robot there instead.
+**The hedge.** Uncommitted, the robot keeps going where it goes, or goes by the safe point s that
+minimises the expected time to the final point under the belief — the way to s and then
+E_q[|s − g|] / ``speed_m_s`` — minus ``safety_weight`` seconds per metre of its distance to the
+person (STGS weighs it; with no weight a detour never pays, so STG holds). A hand resting within r
+of a point (the person touching it) keeps the robot there instead.
 """
 
 from __future__ import annotations
@@ -76,8 +77,26 @@ class Commitment:
         return self.point
 
 
-def hedge(q: Array, points: Array, safe: Array, human_distance: Sequence[float], params: GoalParams) -> int:
-    """Index of the safe point with the least expected time to the goal, less its safety credit."""
-    distances = np.linalg.norm(safe[:, None, :] - points[None, :, :], axis=2)  # (safe, points)
-    cost = distances @ q / params.speed_m_s - params.safety_weight * np.asarray(human_distance)
-    return int(np.argmin(cost))
+def hedge(
+    q: Array,
+    points: Array,
+    safe: Array,
+    human_distance: Sequence[float],
+    params: GoalParams,
+    held: tuple[Array, float] | None = None,
+) -> int | None:
+    """Index of the safe point with the least expected time to the goal, less its safety credit,
+    or None to keep to ``held`` (where the robot is going, and its distance to the person): a safe
+    point first costs the way there too, T(held, s) + E_q[T(s, g)], against E_q[T(held, g)]."""
+    to_goals = np.linalg.norm(safe[:, None, :] - points[None, :, :], axis=2) @ q / params.speed_m_s
+    cost = to_goals - params.safety_weight * np.asarray(human_distance)
+    if held is None:
+        return int(np.argmin(cost))
+    position, clearance = held
+    cost = cost + np.linalg.norm(safe - position, axis=1) / params.speed_m_s
+    stay = (
+        float(np.linalg.norm(points - position, axis=1) @ q) / params.speed_m_s
+        - params.safety_weight * clearance
+    )
+    best = int(np.argmin(cost))
+    return best if cost[best] < stay else None

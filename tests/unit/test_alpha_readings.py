@@ -22,7 +22,7 @@ from services.selector.core import (
     strategy_stv,
     within,
 )
-from tests.unit.test_strategies import SCENE  # its safe points, plane, person and robot
+from tests.unit.test_strategies import SCENE, Gaze  # its safe points, plane, person and robot
 
 pytestmark = pytest.mark.unit
 
@@ -52,7 +52,7 @@ def at(point: int, dx: float = 0.0, dy: float = 0.0) -> tuple[float, float, floa
     return (x + dx, y + dy, z)
 
 
-def gaze_at(point: int) -> dict[str, tuple[float, float, float]]:
+def gaze_at(point: int) -> Gaze:
     x, y, z = APART.point(point).position
     return {"gaze_origin": (x - 1.0, y, z), "gaze_direction": (1.0, 0.0, 0.0)}
 

@@ -209,3 +209,19 @@ def test_a_trial_flooded_by_hostile_decisions_still_makes_a_valid_summary() -> N
     assert metrics.timeline[-1].t == pytest.approx((n - 1) * FRAME)  # the final detection is kept
     assert len(metrics.fallbacks) == KEPT_REASONS + 1
     assert sum(metrics.fallbacks.values()) == n and metrics.fallbacks[OTHER_REASONS] == n - KEPT_REASONS
+
+
+def test_wrong_commits_count_other_points_committed_after_the_onset() -> None:
+    trace = TrialTrace(start_stamp=10.0, to_point=2)
+    for k, x in enumerate([0.0, 0.01, 0.02, 0.05, 0.3]):  # onset at the 4th frame (5 cm)
+        trace.hand(10.0 + k * 0.1, (x, 0.0, 0.0))
+    trace.decisions += [
+        DecisionRecord(10.05, 1, "interaction", "belief"),  # before the onset: not counted
+        DecisionRecord(10.35, 3, "interaction", "belief"),  # wrong, after it
+        DecisionRecord(10.36, 4, "interaction", "hold"),  # not a commitment
+        DecisionRecord(10.40, 2, "interaction", "belief"),
+    ]
+    interaction = {1: (0.0, 0.0, 0.0), 2: (0.3, 0.0, 0.0), 3: (0.0, 0.3, 0.0), 4: (0.0, 0.0, 0.3)}
+    m = trial_metrics(trace, interaction, frozenset())
+    assert m.onset_s == pytest.approx(0.3)
+    assert m.wrong_commits == 1

@@ -4,6 +4,7 @@ random hands and scenes (hypothesis)."""
 from __future__ import annotations
 
 import math
+from typing import TypedDict
 
 import pytest
 from hypothesis import given, settings
@@ -107,7 +108,12 @@ def test_std_without_prediction_is_stc() -> None:
     assert (d.point, d.note) == (12, "no prediction: as STC")
 
 
-def gaze_at(point: int) -> dict[str, tuple[float, float, float]]:
+class Gaze(TypedDict):
+    gaze_origin: tuple[float, float, float]
+    gaze_direction: tuple[float, float, float]
+
+
+def gaze_at(point: int) -> Gaze:
     """A gaze ray from 1 m behind the point along −x, looking straight at it."""
     x, y, z = SCENE.point(point).position
     return {"gaze_origin": (x - 1.0, y, z), "gaze_direction": (1.0, 0.0, 0.0)}
@@ -152,7 +158,7 @@ def test_stf_without_gaze_is_std_and_without_prediction_is_ste() -> None:
 
 # the no-prediction counterparts as the README documents them (Selection): written out here, not
 # read from the table, so a wrong entry in the table fails
-COUNTERPART = {"STB": "STA", "STD": "STC", "STF": "STE", "STV": "STC"}
+COUNTERPART = {"STB": "STA", "STD": "STC", "STF": "STE", "STV": "STC", "STG": "STC", "STGS": "STC"}
 
 
 def test_the_fallback_table_is_the_documented_one() -> None:
@@ -271,7 +277,7 @@ def test_every_decision_is_a_point_of_the_scene_and_safe_strategies_stay_within_
 
     # STC and STE compare with r itself; STD, STF and STV with r as α makes it (r/α or α·r),
     # r again where they decide as STC/STE for want of a prediction
-    as_stc_ste = d.note is not None and d.note.startswith("no prediction")
+    as_stc_ste = d.note is not None and d.note.startswith(("no prediction", "no goal belief"))
     if name in ("STC", "STE") or as_stc_ste:
         bound = params.r + 1e-9
     elif name == "STV":  # a sure prediction commits within commit_r, α applied as to r
