@@ -538,6 +538,16 @@ def status(
                 typer.echo(f"error reply: {reply.err.payload.to_bytes()!r}", err=True)
 
 
+@report_app.command("eval")
+def report_eval(
+    out: Annotated[Path, typer.Option(help="The evaluation's folder.")] = Path("results/eval"),
+) -> None:
+    """Render an evaluation's report again from its trials.json and run.json (no run)."""
+    from services.evaluation.command import render_report
+
+    typer.echo(f"report: {render_report(out)}")
+
+
 @report_app.command("readme")
 def report_readme(
     check: Annotated[

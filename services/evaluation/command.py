@@ -203,6 +203,7 @@ def run_eval(
         "processes_run": pipeline_metrics is not None,
         "agree": len(plan.runs) - len(differ) if pipeline_metrics is not None else None,
         "timings_s": timings,
+        "notes": notes,  # the report's head, for `hapticflow report eval` to render it again
     }
     write_json(run_summary, out / "run.json")
     result = {"report": str(report), "figures": [str(p) for p in made], "trials": records,
@@ -284,3 +285,16 @@ def run_sweep(
                    "means": means}  # fmt: skip
         write_json(summary, json_out)
     return path
+
+
+def render_report(out: Path) -> Path:
+    """The report again from an evaluation's ``trials.json`` and ``run.json`` (no run)."""
+    run = json.loads((out / "run.json").read_text())
+    records = json.loads((out / "trials.json").read_text())["trials"]
+    notes = run.get("notes") or [
+        f"{len(run['sessions'])} sessions ({', '.join(run['sessions'])}), {run['runs']} runs: strategies "
+        f"{', '.join(run['strategies'])} × executor modes {', '.join(run['modes'])}; processes and"
+        f" in-process metrics agree on {run['agree']} of {run['runs']} trials.",
+        "Times: " + ", ".join(f"{k} {v:.0f} s" for k, v in run["timings_s"].items()) + ".",
+    ]
+    return write_report(records, out, run["modes"], notes)

@@ -53,13 +53,22 @@ TABLES = (
               {"STE": (1.71, 1.14, 0.86), "STF(EGP)": (2.14, 1.43, 0.97)}),
 )  # fmt: skip
 
-# (what, metric, baseline, with prediction, the paper's figure)
-IMPROVEMENTS = (
+# (what, metric, baseline, with prediction, the paper's figure; None: beyond the paper)
+IMPROVEMENTS: tuple[tuple[str, str, str, str, float | None], ...] = (
     ("robot time", "Tr", "STA", "STB", -0.03),
     ("safety (Dh)", "Dh", "STC", "STD", +0.17),
     ("robot time, with gaze", "Tr", "STE", "STF", -0.02),
     ("safety (Dh), with gaze", "Dh", "STE", "STF", +0.13),
+    ("detection time", "Td", "STB", "STG", None),
+    ("robot time", "Tr", "STB", "STG", None),
+    ("safety (Dh)", "Dh", "STB", "STG", None),
+    ("detection time, with gaze", "Td", "STF", "STG", None),
+    ("robot time, with gaze", "Tr", "STF", "STG", None),
+    ("safety (Dh), leaning to safety", "Dh", "STC", "STGS", None),
+    ("robot time, leaning to safety", "Tr", "STB", "STGS", None),
 )
+BEYOND = ("STA", "STB", "STC", "STD", "STE", "STF", "STV", "STG", "STGS")  # the summary table's rows
+GAZE_SESSIONS = "synthetic-"  # the bundled sessions whose frames carry gaze
 
 
 def _values(trials: Sequence[Trial], strategy: str, metric: str) -> tuple[list[float], int]:
@@ -134,6 +143,48 @@ def improvements(trials: Sequence[Trial], mode: str) -> list[dict[str, Any]]:
     return out
 
 
+def _mean_of(trials: Sequence[Trial], metric: str, digits: int = 2) -> str:
+    known = [float(t[metric]) for t in trials if t.get(metric) is not None]
+    return f"{np.mean(known):.{digits}f}" if known else "–"
+
+
+def beyond_rows(trials: Sequence[Trial], mode: str) -> list[list[str]]:
+    """Every strategy that ran, all trials: mean Td, Tr, Dh, SPd; trials with a wrong commit; and
+    mean Td over the sessions with gaze."""
+    rows = [["ST", "trials", "Td", "Tr", "Dh", "SPd", "wrong commits", "Td, gaze sessions"]]
+    for s in BEYOND:
+        chosen = [t for t in trials if t["strategy"] == s and t["executor_mode"] == mode]
+        if not chosen:
+            continue
+        wrong = sum(1 for t in chosen if (t.get("wrong_commits") or 0) > 0)
+        gaze = [t for t in chosen if str(t["session"]).startswith(GAZE_SESSIONS)]
+        rows.append(
+            [s, str(len(chosen)), *(_mean_of(chosen, m) for m in ("Td", "Tr")), _mean_of(chosen, "Dh", 3),
+             _mean_of(chosen, "SPd"), f"{wrong} ({wrong / len(chosen):.0%})" if s in STG else "–",
+             _mean_of(gaze, "Td")]
+        )  # fmt: skip
+    return rows
+
+
+def front_lines(trials: Sequence[Trial], modes: Sequence[str], out: Path) -> list[str]:
+    """The (Tr, Dh) figure and, per mode, the paper's strategies both faster and safer than ours."""
+    from services.evaluation.front import dominating, front_figure, front_points
+
+    points = front_points(trials)
+    figure = front_figure(points, out / "front.png")
+    lines = [f"![(Tr, Dh) front]({figure.name})", ""]
+    for mode in modes:
+        for s in STG:
+            if any(p.strategy == s and p.mode == mode for p in points):
+                better = dominating(points, s, mode)
+                names = ", ".join(f"{p.strategy} (Tr {p.tr:.2f}, Dh {p.dh:.3f})" for p in better)
+                lines.append(
+                    f"- {s} ({mode}): "
+                    + (f"dominated by {names}" if better else "no paper strategy is both faster and safer")
+                )
+    return [*lines, ""]
+
+
 def _csv(rows: list[list[str]]) -> str:
     buf = io.StringIO()
     csv.writer(buf).writerows([[c.replace("**", "") for c in r] for r in rows])
@@ -141,7 +192,7 @@ def _csv(rows: list[list[str]]) -> str:
 
 
 FLAT = ("session", "trial", "from_point", "to_point", "strategy", "executor_mode", "Td", "Tr", "Dr", "SPd",
-        "SPr", "Dh", "min_clearance_m")  # fmt: skip
+        "SPr", "Dh", "min_clearance_m", "onset_s", "wrong_commits")  # fmt: skip
 
 
 def write_report(trials: Sequence[Trial], out: Path, modes: Sequence[str], notes: Sequence[str] = ()) -> Path:
@@ -168,13 +219,22 @@ def write_report(trials: Sequence[Trial], out: Path, modes: Sequence[str], notes
         for imp in improvements(trials, mode):
             measured = "–" if imp["measured"] is None else f"{imp['measured']:+.1%}"
             label = f"{imp['what']}: {imp['with_prediction']} vs {imp['baseline']}"
-            rows.append([label, mode, measured, f"{imp['paper']:+.0%}", str(imp["trials"])])
+            theirs = "beyond the paper" if imp["paper"] is None else f"{imp['paper']:+.0%}"
+            if imp["trials"]:
+                rows.append([label, mode, measured, theirs, str(imp["trials"])])
     lines += [markdown(rows), ""]
     (out / "improvements.csv").write_text(_csv(rows))
+    if set(STG) & strategies_present:
+        lines += ["## Beyond the paper: every strategy, all trials", ""]
+        for mode in modes:
+            rows = beyond_rows(trials, mode)
+            lines += [f"### {mode}", "", markdown(rows), ""]
+            (out / f"beyond-{mode}.csv").write_text(_csv(rows))
+        lines += ["## Speed against safety", "", *front_lines(trials, modes, out)]
     with open(out / "trials.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(FLAT)
-        writer.writerows([[t[k] for k in FLAT] for t in trials])
+        writer.writerows([[t.get(k) for k in FLAT] for t in trials])
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -421,7 +421,7 @@ def eval_headline(src: Source) -> str:
                 f"{c['what']}: {c['with_prediction']} vs {c['baseline']}",
                 "–" if c["measured"] is None else f"{c['measured']:+.1%}",
                 "–" if p["measured"] is None else f"{p['measured']:+.1%}",
-                f"{c['paper']:+.0%}",
+                "beyond the paper" if c["paper"] is None else f"{c['paper']:+.0%}",
             ]
         )
     t = run["timings_s"]
