@@ -37,8 +37,8 @@ class PredictorSettings(ServiceSettings):
     cv_samples: int = Field(default=5, ge=2, description="Samples in the constant-velocity fit.")
     goal_belief: bool = Field(
         default=False,
-        description="Publish the goal belief over the scene's points (off until STG reads it: one"
-        " belief per frame, unbatched, cut `bench cells` from 125 cells to 50).",
+        description="Publish the goal belief over the scene's points (what STG and STGS read; off by"
+        " default: ~14 us a frame, `bench cells` 75 cells with it, 100 without).",
     )
     scene: Path = Field(default=DEFAULT_SCENE, description="The scene whose interaction points it is over.")
 

@@ -22,6 +22,7 @@ from a new publisher.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections import Counter
@@ -288,6 +289,8 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         node.log.warning("prediction refused on %s: %s: %s%s", key, refusal.reason, refusal.detail, more)
         refusals_logged[refusal.reason] = (now, 0)
 
+    no_belief_logged = [-math.inf]
+
     def publish(ready: Ready[Frame, HandPrediction]) -> None:
         frame, received = ready.frame
         prediction, missing, refusal = screened(frame, ready.prediction, ready.missing, reach)
@@ -298,6 +301,12 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         )
         node.deadline_misses += Fallback.DEADLINE in reasons
         node.fallbacks += bool(reasons)
+        if Fallback.NO_GOAL_BELIEF in reasons and time.monotonic() - no_belief_logged[0] > REFUSAL_LOG_S:
+            no_belief_logged[0] = time.monotonic()  # a predictor setting: said where it shows, sparingly
+            node.log.warning(
+                "cell %s: predictions carry no goal belief, %s decides as STC (the predictor's"
+                " goal_belief = true publishes it)", frame.cell, strategy(frame.cell),
+            )  # fmt: skip
         by_reason.update(r for r in reasons if r in FALLBACKS)
         answer(node, keys.SELECTOR_TARGET, frame, received, **fields)  # its publisher goes with the cell
 

@@ -20,17 +20,22 @@ FIELDS = ("session", "trial", "from_point", "to_point", "strategy", "executor_mo
 
 def test_processes_and_in_process_agree_on_every_trial(tmp_path: Path) -> None:
     out = tmp_path / "eval"
-    result = run_eval([SESSION], ["STA", "STD", "STF"], ["complete", "preempt"], out, json_out=out / "t.json")
+    strategies = ["STA", "STD", "STF", "STG"]
+    result = run_eval([SESSION], strategies, ["complete", "preempt"], out, json_out=out / "t.json")
     assert result["differences"] == []
     assert result["agree"]
     trials = json.loads((out / "t.json").read_text())["trials"]
-    assert len(trials) == 7 * 3 * 2
+    assert len(trials) == 7 * 4 * 2
+    stg = [t for t in trials if t["strategy"] == "STG"]  # the predictor's belief reached the selector
+    assert stg and not any("no_goal_belief" in t["fallbacks"] for t in stg)
+    assert any(t["timeline"] and t["timeline"][-1]["rule"] == "belief" for t in stg)
     assert all(set(FIELDS) <= set(t) for t in trials)
     assert {t["executor_mode"] for t in trials} == {"complete", "preempt"}
     assert all(t["latency"]["end_to_end"]["p50_ms"] > 0 for t in trials)  # measured by the processes
     assert sum(t["Tr"] is not None for t in trials) >= len(trials) // 2
     report = (out / "report.md").read_text()
-    assert "## Table 8 (preempt)" in report and "agree on 42 of 42 trials" in report
+    assert "## Table 8 (preempt)" in report and "agree on 56 of 56 trials" in report
+    assert "## Speed against safety" in report and (out / "front.png").exists()
     assert (out / "table7-complete.csv").exists() and (out / "trials.csv").exists()
     assert (out / "prediction-z.png").stat().st_size > 10_000
     assert (out / "detection-sta-stb-complete.png").exists()
