@@ -113,6 +113,7 @@ bench: library
 	$(BIN)/hapticflow predict-eval $(REACH)/assembly-*.csv $(PREDICT_ARGS) --json $(BENCH)/predict-assembly.json
 	$(BIN)/hapticflow bench cells --json $(BENCH)/cells.json
 	$(BIN)/hapticflow bench cells --stamps regular --json $(BENCH)/cells-regular.json
+	$(BIN)/hapticflow bench cells --goal-belief --json $(BENCH)/cells-belief.json
 	$(BIN)/hapticflow bench replay --pacing acked --json $(BENCH)/replay-acked.json
 	$(BIN)/hapticflow bench replay --pacing acked --inflight 4 --json $(BENCH)/replay-acked-inflight4.json
 	$(BIN)/hapticflow bench replay --pacing realtime --json $(BENCH)/replay-realtime.json

@@ -304,12 +304,13 @@ def bench_cells(
     stamps: Annotated[
         str, typer.Option(help="'tracker': recorded timing jitter; 'regular': exactly 34 Hz.")
     ] = "tracker",
+    goal_belief: Annotated[bool, typer.Option(help="The predictor publishes the goal belief too.")] = False,
 ) -> None:
     """How many cells one predictor process sustains at 34 Hz with p99 below one frame."""
     from services.predictor.bench_cells import bench
     from services.provenance import write_json
 
-    typer.echo(write_json(bench(seconds, model, stamps), json_out))
+    typer.echo(write_json(bench(seconds, model, stamps, goal_belief), json_out))
 
 
 def _names(text: str | None, known: tuple[str, ...], what: str) -> list[str]:

@@ -135,7 +135,9 @@ def tracker_jitter(regular: bool = False) -> np.ndarray:
     return jitter[np.abs(jitter) < 0.25 * FRAME_S]  # within a trial; a new trial restarts the grid
 
 
-def bench(seconds: float = 6.0, model: str | None = None, stamps: str = "tracker") -> dict[str, Any]:
+def bench(
+    seconds: float = 6.0, model: str | None = None, stamps: str = "tracker", goal_belief: bool = False
+) -> dict[str, Any]:
     if stamps not in ("tracker", "regular"):
         raise ValueError(f"stamps must be 'tracker' or 'regular', got {stamps!r}")
     motion = np.vstack([np.array([f.hand for f in load_session(p).frames]) for p in bundled_sessions()])
@@ -145,6 +147,7 @@ def bench(seconds: float = 6.0, model: str | None = None, stamps: str = "tracker
         endpoint = free_endpoint()
         stack.start("router", "router", "--listen", endpoint)
         args = ["--connect", endpoint, "--cell", "*"] + (["--model", model] if model else [])
+        args += ["--goal-belief"] if goal_belief else []
         predictor = stack.start("predictor", "predictor", *args)
         player = CellPlayer(endpoint, motion, jitter)
         try:

@@ -221,7 +221,7 @@ def table2(src: Source) -> str:
 
 def cells(src: Source) -> str:
     """How many cells one predictor process serves at 34 Hz."""
-    r, regular = src.json("cells.json"), src.json("cells-regular.json")
+    r, regular, belief = src.json("cells.json"), src.json("cells-regular.json"), src.json("cells-belief.json")
     steps = {int(s["cells"]): s for s in r["steps"]}
     best = r["max_cells"]
     passed = sorted(n for n, s in steps.items() if s["passed"])
@@ -243,6 +243,15 @@ def cells(src: Source) -> str:
         + (f" (p99 {_ms(reg['p99_ms'])} ms)" if reg else "")
         + "."
     )
+    with_belief = {int(s["cells"]): s for s in belief["steps"]}
+    same = [n for n in sorted(steps) if n in with_belief and steps[n].get("predictor_cpu_pct")]
+    if same:
+        n = same[-1]
+        parts.append(
+            f" With the goal belief published too (`--goal-belief`): {belief['max_cells']} cells; at {n}"
+            f" cells p99 {_ms(with_belief[n]['p99_ms'])} ms against {_ms(steps[n]['p99_ms'])} ms, CPU"
+            f" {with_belief[n]['predictor_cpu_pct']:.0f} % against {steps[n]['predictor_cpu_pct']:.0f} %."
+        )
     half = max((n for n in steps if n <= best // 2), default=None)
     cpu = [f"{s['predictor_cpu_pct']:.0f} % of one core at {n} cells"
            for n, s in sorted(steps.items(), reverse=True)
@@ -254,7 +263,7 @@ def cells(src: Source) -> str:
         f"Each step runs {r['seconds_per_step']:g} s; its p50 and p99 leave out the first 15 % of the step's "
         "answers (new cells warm up), and a step passes only if every frame is answered.",
         "",
-        made_by(r, regular),
+        made_by(r, regular, belief),
     ]
     return "\n".join(text)
 
@@ -512,7 +521,10 @@ def soak(src: Source) -> str:
 RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
     "table1": (("results/bench/gp.json",), table1),
     "table2": (tuple(f"results/bench/{n}" for n, _ in PREDICT_SETS), table2),
-    "cells": (("results/bench/cells.json", "results/bench/cells-regular.json"), cells),
+    "cells": (
+        ("results/bench/cells.json", "results/bench/cells-regular.json", "results/bench/cells-belief.json"),
+        cells,
+    ),
     "timeline": (("results/bench/timeline-2-11.json",), timeline),
     "alpha": (("results/bench/alpha-readings.json",), alpha_readings),
     "intent": (
