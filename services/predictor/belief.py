@@ -19,6 +19,9 @@ Goal inference among known goals as a hidden Markov model, one step per frame:
   Mises-like term, except while the eyes are on the point the hand rests at or last rested at —
   they stay there until the saccade to the goal, watching where the hand comes from.
 
+Every term is per second of evidence, not per frame, so a tracker at 85 or 120 Hz reads the same
+reach as one at 34 Hz does.
+
 Bad inputs (NaN, a frame out of order, no gaze, an invalid prediction) skip their term; the
 switching still applies, so missing evidence widens the belief and never breaks it.
 
@@ -49,11 +52,11 @@ class BeliefParams:
     beta_prediction: float = 0.0
     prediction_sigma_m: float = 0.05  # a prediction this uncertain (per axis) counts half
     gaze_kappa_rad: float = 0.2  # the gaze ray's angular spread around its target
-    gaze_weight: float = 0.3  # per frame: gaze is a hint, not a measurement
+    gaze_weight: float = 10.2  # per s (0.3 a frame at 34 Hz): gaze is a hint, not a measurement
     near_sigma_m: float = 0.05  # a hand at rest this far from a point is as likely there as not
-    near_weight: float = 0.2  # per frame
+    near_weight: float = 6.8  # per s (0.2 a frame at 34 Hz)
     near_tau_s: float = 0.5  # a moving hand's reach of the nearness term grows by speed x this
-    smoothing: float = 0.3  # of the hand's velocity (an exponential average per frame)
+    smoothing_s: float = 0.0825  # time constant of the hand's smoothed velocity (0.3 a frame at 34 Hz)
     floor: float = 1e-9  # no state's probability falls below this
     max_accel_m_s2: float = 40.0  # a frame implying more is a tracker jump (a reach peaks ~15)
 

@@ -16,7 +16,7 @@ import numpy as np
 # the order of the parameters in the array the kernel reads (belief.BeliefParams.as_array)
 PARAMS = (
     "beta", "switch_per_s", "rest_speed_m_s", "beta_prediction", "prediction_sigma_m", "gaze_kappa_rad",
-    "gaze_weight", "near_sigma_m", "near_weight", "near_tau_s", "smoothing", "floor", "max_accel_m_s2",
+    "gaze_weight", "near_sigma_m", "near_weight", "near_tau_s", "smoothing_s", "floor", "max_accel_m_s2",
 )  # fmt: skip
 
 
@@ -59,7 +59,7 @@ def update_rows(
         params[4],
         params[5],
     )
-    gaze_w, near_sigma, near_w, near_tau, smoothing, floor, max_accel = (
+    gaze_rate, near_sigma, near_rate, near_tau, smoothing_s, floor, max_accel = (
         params[6], params[7], params[8], params[9], params[10], params[11], params[12],
     )  # fmt: skip
     k = points.shape[0]
@@ -86,6 +86,8 @@ def update_rows(
             continue  # a tracker jump: no evidence (the bound grows until the hand is taken there)
         dt = min(dt_raw, 1.0)  # a long gap is one long switch, not more
         eps = 1.0 - math.exp(-switch * dt)
+        smoothing = 1.0 - math.exp(-dt / smoothing_s)
+        near_w, gaze_w = near_rate * dt, gaze_rate * dt  # evidence per second, whatever the rate
         speed = 0.0
         for c in range(3):
             step = (x[c] - hand[r, c]) / max(dt, 1e-3)

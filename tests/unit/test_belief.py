@@ -221,3 +221,22 @@ def test_a_jump_that_stays_is_where_the_hand_now_is() -> None:
     for k in range(10, 16):  # re-localised at point 1 for good: followed within 6 frames
         belief.update(k * DT, POINTS[1])
     assert int(np.argmax(belief.probabilities[:-1])) == 1
+
+
+def test_a_faster_tracker_reads_the_same_evidence_the_same_way() -> None:
+    """Evidence is per second, not per frame: half a second of a hint of gaze at 34 Hz and at
+    102 Hz gives the same belief (per frame, 102 Hz would count it three times over)."""
+    head = np.array((0.0, 0.0, 1.0))
+    toward = np.array(POINTS[1]) - head
+    gaze = toward / np.linalg.norm(toward) + np.array((0.3, 0.0, 0.0))  # near point 1, not on it
+    params = BeliefParams(near_weight=0.0, gaze_weight=2.0)  # gaze alone, against the switching
+
+    def read(rate: float) -> np.ndarray:
+        belief = GoalBelief(POINTS, params)
+        for t in np.arange(0.0, 0.5, 1.0 / rate):
+            belief.update(float(t), (0.0, -1.0, -1.0), head=tuple(head), gaze=tuple(gaze))
+        return belief.probabilities
+
+    slow, fast = read(34.0), read(102.0)
+    assert 0.3 < slow[1] < 0.7  # the evidence is partial: saturation would hide a difference
+    np.testing.assert_allclose(fast, slow, atol=0.02)
