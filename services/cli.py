@@ -479,7 +479,10 @@ def intent_eval(
     if unknown:
         raise typer.BadParameter(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
     chosen = read_points(points) if points is not None else scene_points(load_scene(DEFAULT_SCENE))
+    from services.selector.__main__ import SelectorSettings
+
     predictor = parse_settings(PredictorSettings, [])
+    selector = parse_settings(SelectorSettings, []).params()  # stg: the selector's commitment
     trials = load_intent_trials(sessions, chosen)
     timelines: list[TrialDecisions] = []
     result = evaluate(
@@ -489,6 +492,7 @@ def intent_eval(
         model=predictor.model,
         window_s=predictor.window_s,
         horizon_s=predictor.window_s * predictor.horizon_frac,
+        goal=selector.goal_params(selector.safety_weight),
         timelines=timelines,
     )
     if figures is not None:

@@ -98,12 +98,12 @@ class Params:
     commit_r: float = 0.4  # STV: radius (α applied as to r) within which a sure prediction commits, m
     alpha_on: AlphaOn = AlphaOn.THRESHOLD  # README, Selection: measured on the bundled sessions
     r2_from: R2From = R2From.HAND
-    # STG and STGS (services/selector/goal.py); defaults from the sweep (README, Selection)
-    commit_p: float = 0.7  # commit once the most probable point has this (given reaching)
-    release_p: float = 0.3  # a commitment no longer most probable stands while it keeps this
-    commit_rest_max: float = 0.5  # commit only while "not reaching" is at most this
-    hold_rest_p: float = 0.5  # uncommitted, a hand this surely at rest within r holds its point
-    safety_weight: float = 0.0  # STG: s per m of the hedge's distance to the person
+    # STG and STGS: goal.py's GoalParams (its defaults from the sweep, README, Selection)
+    commit_p: float = GoalParams.commit_p
+    release_p: float = GoalParams.release_p
+    commit_rest_max: float = GoalParams.commit_rest_max
+    hold_rest_p: float = GoalParams.hold_rest_p
+    safety_weight: float = GoalParams.safety_weight  # STG
     stgs_safety_weight: float = 8.0  # STGS: the same, leaning to safety (the sweep, README)
 
     def __post_init__(self) -> None:

@@ -27,7 +27,7 @@ Array = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class GoalParams:
-    commit_p: float = 0.8  # commit once the most probable point has this (conditional on reaching)
+    commit_p: float = 0.7  # commit once the most probable point has this (conditional on reaching)
     release_p: float = 0.3  # a commitment no longer most probable stands while it keeps this
     commit_rest_max: float = 0.5  # commit only while "not reaching" is at most this
     hold_rest_p: float = 0.5  # uncommitted, a hand this surely at rest within r holds its point

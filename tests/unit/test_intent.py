@@ -86,3 +86,24 @@ def test_points_need_their_columns(tmp_path: Path) -> None:
     bad.write_text("id,x,y\n1,0,0\n")
     with pytest.raises(ValueError, match="missing columns"):
         read_points(bad)
+
+
+def test_the_command_writes_its_json_and_figures(tmp_path: Path) -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from services.cli import app
+
+    points = write_points(tmp_path / "points.csv")
+    reaches = write_reaches(tmp_path / "r.csv", [2, 3])
+    out = tmp_path / "intent.json"
+    args = ["intent-eval", str(reaches), "--points", str(points), "--method", "belief", "--method", "stg"]
+    result = CliRunner().invoke(app, [*args, "--json", str(out), "--figures", str(tmp_path / "fig")])
+    assert result.exit_code == 0, result.output
+    written = json.loads(out.read_text())
+    assert written["trials"] == 2 and {r["method"] for r in written["results"]} == {"belief", "stg"}
+    assert "provenance" in written
+    assert (tmp_path / "fig" / "intent-accuracy.png").stat().st_size > 0
+    bad = CliRunner().invoke(app, ["intent-eval", str(reaches), "--points", str(points), "--method", "nope"])
+    assert bad.exit_code != 0 and "unknown method" in bad.output
