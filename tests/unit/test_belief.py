@@ -240,3 +240,20 @@ def test_a_faster_tracker_reads_the_same_evidence_the_same_way() -> None:
     slow, fast = read(34.0), read(102.0)
     assert 0.3 < slow[1] < 0.7  # the evidence is partial: saturation would hide a difference
     np.testing.assert_allclose(fast, slow, atol=0.02)
+
+
+def test_the_zenoh_cli_decoder_shows_the_belief() -> None:
+    from schemas.codec import encode
+    from schemas.messages import GoalBelief as GoalMessage
+    from schemas.messages import HandPrediction
+    from schemas.zenoh_cli_decoder import decode_to_dict
+
+    goal = GoalMessage(points=(1, 2), probabilities=(0.6, 0.3), not_reaching=0.1)
+    prediction = HandPrediction(
+        cell="c", seq=0, stamp=1.0, frame_seq=0, frame_wall=0.0, recv_wall=0.0, pub_wall=0.0, model="cgp",
+        valid=True, mean=(0.0, 0.0, 0.0), variance=(0.0, 0.0, 0.0), window_s=2.0, horizon_s=0.3, fit_ms=1.0,
+        goal=goal,
+    )  # fmt: skip
+    shown = decode_to_dict("hri/c/predictor/hand", encode(prediction))
+    assert shown["schema"] == "HandPrediction/2"
+    assert shown["message"]["goal"] == {"points": [1, 2], "probabilities": [0.6, 0.3], "not_reaching": 0.1}
