@@ -129,6 +129,7 @@ class GoalBelief(BaseModel):
     )
     probabilities: Annotated[tuple[Annotated[float, Field(ge=0, le=1)], ...], Field(max_length=MAX_GOALS)]
     not_reaching: float = Field(ge=0, le=1, description="The hand rests or wanders.")
+    origin: int | None = Field(default=None, description="The point the hand last rested at.")
 
     @model_validator(mode="after")
     def _a_distribution(self) -> GoalBelief:

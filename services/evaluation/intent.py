@@ -208,7 +208,7 @@ def decide(
         out["sta"].append(points.nearest(hand))
         out["stb"].append(points.nearest(predicted.mean[k] if valid else hand))
         out["belief"].append(points.ids[int(np.argmax(probabilities[:-1]))])
-        committed = commitment.update(probabilities)
+        committed = commitment.update(probabilities, belief.origin, belief.origin is not None)
         out["stg"].append(points.ids[committed] if committed is not None else None)
     return TrialDecisions(out, history, update_s)
 

@@ -67,8 +67,10 @@ def goals_of(
         ]
     )  # fmt: skip
     return [
-        GoalBelief(points=beliefs.point_ids, probabilities=tuple(row[:-1]), not_reaching=row[-1])
-        for row in probabilities.tolist()
+        GoalBelief(
+            points=beliefs.point_ids, probabilities=tuple(row[:-1]), not_reaching=row[-1], origin=origin
+        )
+        for row, origin in zip(probabilities.tolist(), beliefs.last_origins, strict=True)
     ]
 
 

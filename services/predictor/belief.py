@@ -59,6 +59,7 @@ class BeliefParams:
     smoothing_s: float = 0.0825  # time constant of the hand's smoothed velocity (0.3 a frame at 34 Hz)
     floor: float = 1e-9  # no state's probability falls below this
     max_accel_m_s2: float = 40.0  # a frame implying more is a tracker jump (a reach peaks ~15)
+    origin_rest_s: float = 0.3  # at rest this long by a point, the hand's next reach starts there
 
     def as_array(self) -> Array:
         """The values in the order the compiled kernel reads them."""
@@ -144,7 +145,9 @@ class Beliefs:
         self._peak: Array = np.zeros(0)  # top speed since the hand last rested
         self._origin = np.zeros(0, dtype=np.int64)  # the point it last rested at; -1: none
         self._raw: Array = np.zeros((0, 3))  # the last accepted frame's own velocity
+        self._rested: Array = np.zeros(0)  # s at rest without a break
         self._size = 0
+        self.last_origins = np.zeros(0, dtype=np.int64)
 
     def __len__(self) -> int:
         return self._size
@@ -161,6 +164,7 @@ class Beliefs:
             self._peak = np.concatenate([self._peak, np.zeros(grow)])
             self._origin = np.concatenate([self._origin, np.zeros(grow, dtype=np.int64)])
             self._raw = np.vstack([self._raw, np.zeros((grow, 3))])
+            self._rested = np.concatenate([self._rested, np.zeros(grow)])
         self._size = row + 1
         self.reset(row)
         return row
@@ -173,14 +177,19 @@ class Beliefs:
         self._peak[row] = 0.0
         self._origin[row] = -1
         self._raw[row] = 0.0
+        self._rested[row] = 0.0
 
     def update(self, frames: Frames) -> Array:
-        """One frame for each entry of ``frames`` (a track's frames in order); their beliefs, (n, S)."""
+        """One frame for each entry of ``frames`` (a track's frames in order); their beliefs, (n, S).
+        ``last_origins``: each frame's track's origin after it (index of the point the hand last
+        rested at, -1: none)."""
         out = np.empty((len(frames.rows), self.states))
+        self.last_origins = np.empty(len(frames.rows), dtype=np.int64)
         update_rows(
             self.probabilities, self._stamp, self._hand, self._velocity, self._raw, self._peak, self._origin,
+            self._rested,
             frames.rows, frames.stamps, frames.hands, frames.heads, frames.gazes, frames.means,
-            frames.variances, frames.horizons, self.points, self._params, out,
+            frames.variances, frames.horizons, self.points, self._params, out, self.last_origins,
         )  # fmt: skip
         return out
 
@@ -214,6 +223,12 @@ class GoalBelief:
         gaze: Sequence[float] | None = None,
     ) -> Array:
         return self._beliefs.update(Frames.of([self._row], [stamp], [hand], [prediction], [head], [gaze]))[0]
+
+    @property
+    def origin(self) -> int | None:
+        """Index of the point the hand last rested at (after the last update), None: none yet."""
+        o = int(self._beliefs.last_origins[0]) if len(self._beliefs.last_origins) else -1
+        return None if o < 0 else o
 
     def most_probable(self) -> int | None:
         """Index into ``points`` of the most probable goal, None while "not reaching" leads."""
@@ -270,6 +285,11 @@ class CellBeliefs:
             [f.gaze for f in frames],
         )
         return self._beliefs.update(batch)
+
+    @property
+    def last_origins(self) -> list[int | None]:
+        """For each frame of the last ``update``, the id of the point the hand last rested at."""
+        return [self.point_ids[o] if o >= 0 else None for o in self._beliefs.last_origins.tolist()]
 
     def forget(self, cell: str) -> None:
         held = self._cells.pop(cell, None)

@@ -17,6 +17,7 @@ import numpy as np
 PARAMS = (
     "beta", "switch_per_s", "rest_speed_m_s", "beta_prediction", "prediction_sigma_m", "gaze_kappa_rad",
     "gaze_weight", "near_sigma_m", "near_weight", "near_tau_s", "smoothing_s", "floor", "max_accel_m_s2",
+    "origin_rest_s",
 )  # fmt: skip
 
 
@@ -39,6 +40,7 @@ def update_rows(
     raw: np.ndarray,  # (R, 3) the last accepted frame's own velocity
     peak: np.ndarray,  # (R,) top speed since the hand last rested
     origin: np.ndarray,  # (R,) int64, the point it last rested at, -1 none
+    rested: np.ndarray,  # (R,) s the hand has been at rest, without a break
     rows: np.ndarray,  # (n,) int64
     stamps: np.ndarray,  # (n,)
     hands: np.ndarray,  # (n, 3)
@@ -50,6 +52,7 @@ def update_rows(
     points: np.ndarray,  # (K, 3)
     params: np.ndarray,  # PARAMS
     out: np.ndarray,  # (n, S): each frame's track's belief after it
+    out_origin: np.ndarray,  # (n,) int64: each frame's track's origin after it
 ) -> None:
     beta, switch, rest_speed, beta_pred, pred_sigma, kappa = (
         params[0],
@@ -62,6 +65,7 @@ def update_rows(
     gaze_rate, near_sigma, near_rate, near_tau, smoothing_s, floor, max_accel = (
         params[6], params[7], params[8], params[9], params[10], params[11], params[12],
     )  # fmt: skip
+    origin_rest = params[13]
     k = points.shape[0]
     s = k + 1
     d_now = np.empty(k)
@@ -70,6 +74,7 @@ def update_rows(
     for i in range(rows.shape[0]):
         r, t, x = rows[i], stamps[i], hands[i]
         out[i, :] = probabilities[r]  # what it is if this frame changes nothing
+        out_origin[i] = origin[r]
         if not (math.isfinite(t) and _finite3(x)):
             continue  # nothing to learn from
         if math.isnan(stamp[r]):
@@ -104,8 +109,9 @@ def update_rows(
         log_l[k] = beta * dt * (rest_speed - speed)
         resting = speed < rest_speed
         peak[r] = speed if resting else max(peak[r], speed)
-        if resting and d_now[nearest] < 2 * near_sigma:
-            origin[r] = nearest
+        rested[r] = rested[r] + dt if resting else 0.0
+        if resting and d_now[nearest] < 2 * near_sigma and rested[r] >= origin_rest:
+            origin[r] = nearest  # at rest there for a while, not just slowing down as it arrives
         if near_w > 0:
             slowing = 1.0 if resting else 1.0 - speed / max(peak[r], 1e-9)
             sigma = near_sigma + speed * near_tau
@@ -155,5 +161,6 @@ def update_rows(
         for q in range(s):
             probabilities[r, q] = log_l[q] / floored
         out[i, :] = probabilities[r]
+        out_origin[i] = origin[r]
         stamp[r] = t
         hand[r, :] = x

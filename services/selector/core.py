@@ -336,7 +336,9 @@ def _strategy_goal(name: str, safety_weight: float, inputs: Inputs, scene: Scene
     points = scene.interaction
     ids = [p.id for p in points]
     previous = ids.index(inputs.committed) if inputs.committed in ids else None
-    committed = committed_point(probabilities, previous, goal)
+    origin = inputs.goal.origin if inputs.goal is not None else None
+    at = ids.index(origin) if origin in ids else None  # a rest by a point the scene has not: known
+    committed = committed_point(probabilities, previous, goal, at, origin_known=origin is not None)
     if committed is not None:  # (a) sure enough of the point, or not unsure enough to let it go
         return Decision(points[committed].id, "interaction", "belief", inputs.hand)
     p_nn, d_hand = nearest(points, inputs.hand)

@@ -3,9 +3,10 @@
 **Commitment with hysteresis.** The belief's probabilities over the points are read conditional
 on reaching (the "not reaching" state left out, so a hand resting at the point it went to keeps
 its commitment). STG commits to the most probable point once its probability passes
-``commit_p`` (and "not reaching" is at most ``commit_rest_max``); a commitment stands while its
-point stays the most probable or keeps at least ``release_p``, and moves to another point only
-when that one passes ``commit_p`` — one noisy frame does not undo it.
+``commit_p`` (and "not reaching" is at most ``commit_rest_max``), never to the point the hand
+last rested at (its origin: a reach goes somewhere); a commitment stands while its point
+stays the most probable or keeps at least ``release_p``, and moves to another point only when
+that one passes ``commit_p`` — one noisy frame does not undo it.
 
 **The hedge.** Uncommitted, the robot keeps going where it goes, or goes by the safe point s that
 minimises the expected time to the final point under the belief — the way to s and then
@@ -50,12 +51,23 @@ def reaching(probabilities: Array) -> Array:
     return points / total if total > 0 else np.full(len(points), 1.0 / len(points))
 
 
-def committed_point(probabilities: Array, previous: int | None, params: GoalParams) -> int | None:
+def committed_point(
+    probabilities: Array,
+    previous: int | None,
+    params: GoalParams,
+    origin: int | None = None,
+    *,
+    origin_known: bool = True,
+) -> int | None:
     """Index of the point committed to after this frame (None: not committed), from the belief
-    (the points, then "not reaching") and the commitment of the frame before."""
+    (the points, then "not reaching"), the commitment of the frame before and the belief's
+    ``origin`` (the point the hand last rested at): a reach goes somewhere, so a new commitment
+    is never to its origin (as a hand starts, the point it leaves still leads for a few frames),
+    nor made before the belief knows one (``origin_known``: the hand has not yet rested by a point,
+    as in a trial's first frames, when any point near the hand looks likely)."""
     q = reaching(probabilities)
     best = int(np.argmax(q))
-    can_commit = float(probabilities[-1]) <= params.commit_rest_max
+    can_commit = float(probabilities[-1]) <= params.commit_rest_max and origin_known and best != origin
     if previous is not None:
         if best != previous and q[best] >= params.commit_p and can_commit:
             return best
@@ -72,8 +84,12 @@ class Commitment:
         self.params = params
         self.point: int | None = None
 
-    def update(self, probabilities: Array) -> int | None:
-        self.point = committed_point(probabilities, self.point, self.params)
+    def update(
+        self, probabilities: Array, origin: int | None = None, origin_known: bool = True
+    ) -> int | None:
+        self.point = committed_point(
+            probabilities, self.point, self.params, origin, origin_known=origin_known
+        )
         return self.point
 
 

@@ -106,8 +106,8 @@ def test_eyes_lingering_on_the_start_point_do_not_hold_the_belief_there() -> Non
     looking, blind = GoalBelief(POINTS), GoalBelief(POINTS)
     head = np.array((0.0, 0.0, 1.0))
     at_start = tuple((start - head) / np.linalg.norm(start - head))
-    for k in range(34):  # at rest on point 3, eyes on it
-        looking.update(k * DT, tuple(start), head=tuple(head), gaze=at_start)
+    for k in range(34):  # at rest on point 3 (its origin once rested 0.3 s), eyes on it after 0.5 s
+        looking.update(k * DT, tuple(start), head=tuple(head), gaze=at_start if k >= 17 else None)
         blind.update(k * DT, tuple(start))
     direction = (np.array(POINTS[1]) - start) / np.linalg.norm(np.array(POINTS[1]) - start)
     for k in range(34, 44):  # leaving towards point 1, eyes still on point 3
@@ -256,4 +256,6 @@ def test_the_zenoh_cli_decoder_shows_the_belief() -> None:
     )  # fmt: skip
     shown = decode_to_dict("hri/c/predictor/hand", encode(prediction))
     assert shown["schema"] == "HandPrediction/2"
-    assert shown["message"]["goal"] == {"points": [1, 2], "probabilities": [0.6, 0.3], "not_reaching": 0.1}
+    assert shown["message"]["goal"] == {
+        "points": [1, 2], "probabilities": [0.6, 0.3], "not_reaching": 0.1, "origin": None
+    }  # fmt: skip

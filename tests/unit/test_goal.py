@@ -65,3 +65,12 @@ def test_params_are_checked() -> None:
         GoalParams(commit_p=0.5, release_p=0.6)
     with pytest.raises(ValueError):
         GoalParams(safety_weight=-1.0)
+
+
+def test_no_commitment_to_the_point_the_hand_rests_at_nor_before_the_belief_knows_it() -> None:
+    sure_of_0 = belief([0.9, 0.05, 0.05], 0.1)
+    assert committed_point(sure_of_0, None, PARAMS, origin=0) is None  # where the hand starts
+    assert committed_point(sure_of_0, None, PARAMS, origin=1) == 0
+    assert committed_point(sure_of_0, None, PARAMS, origin=None, origin_known=False) is None
+    # a commitment already made stands when its point becomes the origin (the hand arrived there)
+    assert committed_point(belief([0.4, 0.3, 0.3], 0.95), 0, PARAMS, origin=0) == 0

@@ -109,9 +109,15 @@ def _largest(node: dict[str, Any], defs: dict[str, Any], key: str = "") -> Any:
         branches = [b for b in node["anyOf"] if b.get("type") != "null"]
         return _largest(branches[0], defs, key)
     kind = node.get("type")
-    if kind == "object" and set(node.get("properties", {})) == {"points", "probabilities", "not_reaching"}:
+    if kind == "object" and {"points", "probabilities", "not_reaching"} <= set(node.get("properties", {})):
         n = node["properties"]["points"]["maxItems"]  # a goal belief: a distribution at its bound
-        return {"points": [2**63 - 1] * n, "probabilities": [1 / (n + 1)] * n, "not_reaching": 1 / (n + 1)}
+        rest = {k: _largest(v, defs, k) for k, v in node["properties"].items()}
+        return {
+            **rest,
+            "points": [2**63 - 1] * n,
+            "probabilities": [1 / (n + 1)] * n,
+            "not_reaching": 1 / (n + 1),
+        }
     if kind == "object" and "properties" in node:
         return {k: _largest(v, defs, k) for k, v in node["properties"].items()}
     if kind == "object":

@@ -50,7 +50,8 @@ AWAY = (-0.5, -0.3, 0.0)  # 0.3 m from point 1 (beyond r), 0.9 m from point 2: a
 
 
 def belief(p1: float, p2: float, rest: float, points: tuple[int, ...] = (1, 2)) -> GoalBelief:
-    return GoalBelief(points=points, probabilities=(p1, p2), not_reaching=rest)
+    # the hand last rested by a point other than these two (the belief knows where it came from)
+    return GoalBelief(points=points, probabilities=(p1, p2), not_reaching=rest, origin=99)
 
 
 def inputs(goal: GoalBelief | None, hand: tuple[float, float, float] = AWAY, **kw: Any) -> Inputs:
@@ -216,3 +217,11 @@ def test_the_settings_reach_the_strategy_and_the_evaluation_turns_the_belief_on(
     assert "--goal-belief" in service_args(["STB", "STG"], ["complete"]).predictor
     assert "--goal-belief" not in service_args(["STB"], ["complete"]).predictor
     assert math.isclose(Params().stgs_safety_weight, SelectorSettings().stgs_safety_weight)
+
+
+def test_stg_does_not_commit_to_the_point_the_hand_leaves() -> None:
+    leaving = GoalBelief(points=(1, 2), probabilities=(0.9, 0.05), not_reaching=0.05, origin=1)
+    d = strategy_stg(inputs(leaving, target=1), SCENE, P)
+    assert d.rule != "belief" and d.point == 1  # held, not committed to
+    unknown = GoalBelief(points=(1, 2), probabilities=(0.9, 0.05), not_reaching=0.05, origin=None)
+    assert strategy_stg(inputs(unknown), SCENE, P).rule != "belief"  # no rest seen yet: no commitment
