@@ -100,6 +100,7 @@ bench: library
 	$(BIN)/hapticflow intent-eval sessions/real/kinesis-cc25.mcap sessions/synthetic/*.mcap --json $(BENCH)/intent-bundled.json \
 	  --figures $(BENCH)
 	$(BIN)/hapticflow intent-eval sessions/real/kinesis-cc25.mcap --json $(BENCH)/intent-kinesis.json
+	$(BIN)/hapticflow intent-eval sessions/synthetic/*.mcap --method belief --method gaze --json $(BENCH)/intent-gaze.json
 	$(BIN)/hapticflow bench belief --json $(BENCH)/belief.json
 	$(BIN)/hapticflow bench gp --json $(BENCH)/gp.json
 	$(BIN)/hapticflow predict-eval sessions/real/kinesis-cc25.mcap sessions/synthetic/synthetic-p01.mcap \

@@ -463,6 +463,7 @@ def intent_eval(
     """How early each method knows where a reach goes: accuracy over the reach, settling, commits."""
     from schemas.scene import DEFAULT_SCENE, load_scene
     from services.evaluation.intent import (
+        EXTRA_METHODS,
         METHODS,
         TrialDecisions,
         evaluate,
@@ -475,9 +476,11 @@ def intent_eval(
     from services.runtime.settings import parse_settings
 
     methods = method or list(METHODS)
-    unknown = [m for m in methods if m not in METHODS]
+    unknown = [m for m in methods if m not in (*METHODS, *EXTRA_METHODS)]
     if unknown:
-        raise typer.BadParameter(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
+        raise typer.BadParameter(
+            f"unknown method(s) {unknown}; known: {', '.join((*METHODS, *EXTRA_METHODS))}"
+        )
     chosen = read_points(points) if points is not None else scene_points(load_scene(DEFAULT_SCENE))
     from services.selector.__main__ import SelectorSettings
 

@@ -244,7 +244,7 @@ def run_sweep(
     sessions = load_sessions(session_paths, out / "sessions")
     plan: ReplayPlan = build_plan(sessions, strategies, modes)
     names = ("Td", "Tr", "Dr", "SPd", "SPr", "Dh")
-    rows = [["setting", "ST", "mode", "trials", *names, "min clearance"]]
+    rows = [["setting", "ST", "mode", "trials", *names, "min clearance", "wrong commits"]]
     means: list[dict[str, Any]] = []
     settings = parse_sweep(sweep)
     with _bar("sweep", len(settings) * len(plan.runs)) as advance:
@@ -267,10 +267,18 @@ def run_sweep(
                     known = [float(getattr(m, name)) for m in ms if getattr(m, name) is not None]
                     entry[name] = sum(known) / len(known) if known else None
                     entry[f"{name}_trials"] = len(known)
-                    row.append(f"{entry[name]:.2f}" if known else "–")
+                    row.append(
+                        f"{entry[name]:.3f}"
+                        if known and name == "Dh"
+                        else f"{entry[name]:.2f}"
+                        if known
+                        else "–"
+                    )
                 clearances = [m.min_clearance_m for m in ms if m.min_clearance_m is not None]
                 entry["min_clearance_m"] = min(clearances) if clearances else None
                 row.append(f"{min(clearances):.3f}" if clearances else "–")
+                entry["wrong_commit_trials"] = sum(m.wrong_commits > 0 for m in ms)  # STG, STGS
+                row.append(str(entry["wrong_commit_trials"]))
                 rows.append(row)
                 means.append(entry)
     path = out / "sweep.md"

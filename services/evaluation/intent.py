@@ -7,7 +7,8 @@ Methods, each a decision per frame (a point id, or None for "no decision yet"):
   prediction is not valid);
 - ``belief``: the goal belief's most probable point (``services.predictor.belief``; "not
   reaching" excluded: the most probable *point*);
-- ``stg``: the point STG has committed to (``services.selector.goal``), None before it commits.
+- ``stg``: the point STG has committed to (``services.selector.goal``), None before it commits;
+- ``gaze`` (on request, ``--method gaze``): the point nearest the gaze ray, None without gaze.
 
 The reach runs from its onset — the first sample at least ``ONSET_M`` from the trial's first
 sample — to the trial's last sample; the decision "at fraction f" is the one of the first sample
@@ -18,6 +19,7 @@ settles; ``mean_fraction`` counts such a trial as 1). ``stg``'s wrong commits: t
 was committed, at some frame after onset, to a point that is not the final one. Calibration is the
 belief's, over the points (renormalised without "not reaching"), at the samples of the four
 fractions of every trial: mean log loss −ln q(final) and mean Brier Σ (q − 1[final])².
+``after_onset``: the accuracy also at fixed times after the onset (``AFTER_ONSET_S``).
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ from services.tracker_bridge.sessions import load_session
 Array = npt.NDArray[np.float64]
 FRACTIONS = (0.1, 0.25, 0.5, 0.75)
 METHODS = ("sta", "stb", "belief", "stg")
+EXTRA_METHODS = ("gaze",)  # on request: the point nearest the gaze ray (None without gaze)
+AFTER_ONSET_S = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)  # accuracy also this long after the onset
 DEFAULT_METHOD = "belief"
 
 
@@ -184,12 +188,21 @@ class TrialDecisions:
     update_s: list[float]  # the belief's update, per frame
 
 
+def _looked_at(points: Points, head: Array | None, gaze: Array | None) -> int | None:
+    """The point of least angle from the gaze ray; None without gaze."""
+    if head is None or gaze is None or not (np.isfinite(head).all() and np.isfinite(gaze).all()):
+        return None
+    rays = points.positions - head
+    cos = rays @ gaze / np.maximum(np.linalg.norm(rays, axis=1) * np.linalg.norm(gaze), 1e-12)
+    return points.ids[int(np.argmax(cos))]
+
+
 def decide(
     trial: IntentTrial, points: Points, predicted: Predicted, belief_params: BeliefParams, goal: GoalParams
 ) -> TrialDecisions:
     belief = GoalBelief(points.positions.tolist(), belief_params)
     commitment = Commitment(goal)
-    out: dict[str, list[int | None]] = {m: [] for m in METHODS}
+    out: dict[str, list[int | None]] = {m: [] for m in (*METHODS, *EXTRA_METHODS)}
     history = np.zeros((len(trial.t), len(points.ids) + 1))
     update_s: list[float] = []
     for k in range(len(trial.t)):
@@ -210,6 +223,7 @@ def decide(
         out["belief"].append(points.ids[int(np.argmax(probabilities[:-1]))])
         committed = commitment.update(probabilities, belief.origin, belief.origin is not None)
         out["stg"].append(points.ids[committed] if committed is not None else None)
+        out["gaze"].append(_looked_at(points, head, gaze))
     return TrialDecisions(out, history, update_s)
 
 
@@ -255,6 +269,7 @@ def evaluate(
     decisions and belief appended to ``timelines`` if given."""
     bp, gp = belief_params or BeliefParams(), goal or GoalParams()
     hits: dict[tuple[str, float], list[bool]] = {(m, f): [] for m in methods for f in FRACTIONS}
+    early: dict[tuple[str, float], list[bool]] = {(m, s): [] for m in methods for s in AFTER_ONSET_S}
     settle_s: dict[str, list[float]] = {m: [] for m in methods}
     settle_frac: dict[str, list[float]] = {m: [] for m in methods}
     wrong = 0
@@ -277,6 +292,10 @@ def evaluate(
             truth[final_index[trial.final_point]] = 1.0
             log_loss.append(-math.log(max(float(q[final_index[trial.final_point]]), 1e-12)))
             brier.append(float(np.sum((q - truth) ** 2)))
+        for seconds in AFTER_ONSET_S:
+            k = min(int(np.searchsorted(trial.t, reach.onset_s + seconds - 1e-9)), len(trial.t) - 1)
+            for m in methods:
+                early[(m, seconds)].append(decided.decisions[m][k] == trial.final_point)
         for m in methods:
             k_settle = settle_index(decided.decisions[m], trial.final_point)
             if k_settle is None:
@@ -292,6 +311,10 @@ def evaluate(
          "n": len(hits[(m, f)])}
         for m in methods for f in FRACTIONS
     ]  # fmt: skip
+    after_onset = [
+        {"method": m, "seconds": x, "accuracy": float(np.mean(early[(m, x)])) if trials else math.nan}
+        for m in methods for x in AFTER_ONSET_S
+    ]  # fmt: skip
     settle = [
         {"method": m, "median_s": float(np.median(settle_s[m])) if settle_s[m] else None,
          "settled": len(settle_s[m]), "mean_fraction": float(np.mean(settle_frac[m])) if trials else None}
@@ -302,6 +325,7 @@ def evaluate(
         "trials": len(trials),
         "results": results,
         "settle": settle,
+        "after_onset": after_onset,
         "wrong_commit_rate": {"stg": wrong / len(trials) if trials else math.nan},
         "calibration": {"log_loss": float(np.mean(log_loss)), "brier": float(np.mean(brier))},
         "belief_update_ms": {  # one cell's belief, one frame (this process, not a timed test)

@@ -126,9 +126,6 @@ class Frames:
             np.array([q.horizon_s if q is not None else math.nan for q in used], dtype=float),
         )
 
-    def take(self, index: npt.NDArray[np.int64] | npt.NDArray[np.bool_]) -> Frames:
-        return Frames(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
-
 
 class Beliefs:
     """Goal beliefs of many tracks over the same points: row r is one track's state."""

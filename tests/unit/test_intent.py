@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from services.evaluation.intent import (
+    AFTER_ONSET_S,
     FRACTIONS,
     METHODS,
     evaluate,
@@ -73,6 +74,10 @@ def test_the_json_has_every_method_fraction_and_figure(tmp_path: Path) -> None:
     assert isinstance(settle_rows, list) and isinstance(wrong, dict) and isinstance(calibration, dict)
     assert {(r["method"], r["fraction"]) for r in results} == {(m, f) for m in METHODS for f in FRACTIONS}
     assert all(r["n"] == 3 for r in results)
+    early = out["after_onset"]
+    assert isinstance(early, list)
+    assert {(r["method"], r["seconds"]) for r in early} == {(m, x) for m in METHODS for x in AFTER_ONSET_S}
+    assert [r["accuracy"] for r in early if r["method"] == "sta"][-1] >= early[0]["accuracy"]
     by = {(r["method"], r["fraction"]): r["accuracy"] for r in results}
     assert by[("sta", 0.75)] == 1.0 and by[("belief", 0.5)] == 1.0  # every straight reach, late on
     settle = {s["method"]: s for s in settle_rows}
@@ -107,3 +112,14 @@ def test_the_command_writes_its_json_and_figures(tmp_path: Path) -> None:
     assert (tmp_path / "fig" / "intent-accuracy.png").stat().st_size > 0
     bad = CliRunner().invoke(app, ["intent-eval", str(reaches), "--points", str(points), "--method", "nope"])
     assert bad.exit_code != 0 and "unknown method" in bad.output
+
+
+def test_the_gaze_method_names_the_point_nearest_the_ray(tmp_path: Path) -> None:
+    from services.evaluation.intent import _looked_at
+
+    points = read_points(write_points(tmp_path / "points.csv"))
+    head = np.array([0.0, 0.3, 1.0])
+    toward_3 = np.array(POINTS[3]) - head
+    assert _looked_at(points, head, toward_3 + np.array([0.02, 0.0, 0.0])) == 3
+    assert _looked_at(points, head, None) is None
+    assert _looked_at(points, head, np.array([np.nan, 0.0, 1.0])) is None
