@@ -28,10 +28,10 @@ from schemas.messages import TargetDecision
 from schemas.scene import DEFAULT_SCENE, Scene, load_scene
 from services.executor.core import Event, KinematicExecutor, RobotSnapshot
 from services.executor.library import DEFAULT_CACHE, Library, Limits, load_or_build
-from services.executor.robot import return_freed_memory
 from services.executor.ur5_core import UR5Executor
 from services.runtime import Node, Received
 from services.runtime.cells import for_cell
+from services.runtime.memory import return_freed_memory
 from services.runtime.service import answer, serve
 from services.runtime.settings import ServiceSettings, settings_config
 

@@ -10,7 +10,6 @@ than the joint speed limit, and ``moveJ`` plays a synchronised trapezoid to q.
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import math
 import tempfile
@@ -136,18 +135,6 @@ def _urdf_for(prop_offset: tuple[float, float, float]) -> Path:
     """One URDF file per prop offset for the whole process (every simulated arm and twin)."""
     name = "ur5-" + "_".join(f"{c:.6f}" for c in prop_offset) + ".urdf"
     return ur5.write_urdf(Path(_URDF_DIR.name) / name, prop_offset)
-
-
-def return_freed_memory() -> None:
-    """Give the memory freed by released pybullet worlds back to the system (glibc's
-    ``malloc_trim``): a DIRECT client takes ~28 MB, which ``disconnect`` frees to the allocator but
-    glibc keeps mapped (measured: 40 worlds made, released and made again stayed at 1.2 GB until
-    trimmed, 50 MB after). Call it once after releasing a batch of worlds; elsewhere a no-op."""
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-    except OSError:
-        return
-    libc.malloc_trim(0)
 
 
 class SimUR5:

@@ -39,6 +39,7 @@ from schemas.scene import DEFAULT_SCENE, load_scene
 from services.recorder.core import RecorderCore, TrialBook
 from services.recorder.seqbook import SeqBook
 from services.runtime import Node, Received
+from services.runtime.memory import return_freed_memory
 from services.runtime.recording import McapRecording
 from services.runtime.service import serve
 from services.runtime.settings import ServiceSettings, settings_config
@@ -226,11 +227,15 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
         if totals.trials:
             print(totals.summary(), flush=True)
 
+    freed = [False]  # state let go of since the last sweep: its memory goes back once per sweep
+
     def forget(cell: str) -> None:  # idle for idle_cell_s: the node let it go (and logs how many)
         core.forget(cell)  # an open trial with it counts as expired
+        freed[0] = True
 
     def expire(now: float) -> None:
         expired = core.expire_trials(now, settings.trial_idle_s)
+        freed[0] = freed[0] or bool(expired)
         if expired:
             named = ", ".join(f"{b.start.cell} trial {b.start.trial}" for b in expired[:5])
             more = f" and {len(expired) - 5} more" if len(expired) > 5 else ""
@@ -251,6 +256,9 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
         if time.monotonic() >= next_sweep[0]:
             next_sweep[0] = time.monotonic() + min(1.0, settings.trial_idle_s / 4)
             expire(now)
+            if freed[0]:
+                return_freed_memory()
+                freed[0] = False
         if settings.flush_s > 0 and time.monotonic() - last_flush[0] >= settings.flush_s:  # 0: per message
             recording.flush()
             last_flush[0] = time.monotonic()
