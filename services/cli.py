@@ -118,8 +118,8 @@ def sessions_import(
     report: Annotated[Path | None, typer.Option(help="Also write the row-by-row report here.")] = None,
 ) -> None:
     """Import a tracker CSV (t,hand_x,hand_y,hand_z[,...]) into a session file, with a report."""
-    from services.tracker_bridge.importer import read_tracker_csv, write_report
-    from services.tracker_bridge.sessions import write_session
+    from services.dataio.importer import read_tracker_csv, write_report
+    from services.dataio.sessions import write_session
 
     trials, rep = read_tracker_csv(csv_file)
     typer.echo(rep.to_text(limit=50))
@@ -143,7 +143,7 @@ def sessions_check_reach(
     csv_out: Annotated[Path | None, typer.Option(help="Write the accepted samples as a tracker CSV.")] = None,
 ) -> None:
     """Read a real reach recording and print what was wrong with it, row by row."""
-    from services.tracker_bridge.importer import read_assembly, read_kinesis, write_reach_csv
+    from services.dataio.importer import read_assembly, read_kinesis, write_reach_csv
 
     try:
         if fmt == "kinesis":
@@ -168,7 +168,7 @@ def sessions_generate(
     seed: Annotated[int | None, typer.Option(help="Seed of the synthetic participants.")] = None,
 ) -> None:
     """Regenerate the bundled sessions (synthetic participants and the real kinesis reaches)."""
-    from services.tracker_bridge.bundle import generate_bundle
+    from services.dataio.bundle import generate_bundle
 
     for path in generate_bundle(out_dir, seed):
         typer.echo(path)
@@ -177,7 +177,7 @@ def sessions_generate(
 @sessions_app.command("inspect")
 def sessions_inspect(path: Path) -> None:
     """Channels and message counts of a session or recording (MCAP)."""
-    from services.runtime.recording import describe, read_metadata
+    from services.dataio.mcap_files import describe, read_metadata
 
     info = describe(path)
     try:
@@ -196,8 +196,8 @@ def sessions_latency(
     from schemas.codec import DecodeError, decode
     from schemas.keys import parse_key
     from schemas.messages import Message
+    from services.dataio.mcap_files import read_messages
     from services.recorder.latency import hop_latencies, summarise
-    from services.runtime.recording import read_messages
 
     def messages() -> Iterator[Message]:
         for m in read_messages(recording):
@@ -228,8 +228,8 @@ def bench_replay(
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
 ) -> None:
     """Replay a session through the six real processes; print frames/s and per-hop latency."""
-    from services.bench import bench_replay as run
-    from services.bench import default_session
+    from services.evaluation.bench_live import bench_replay as run
+    from services.evaluation.bench_live import default_session
     from services.provenance import write_json
 
     typer.echo(write_json(run(session or default_session(), pacing, inflight, speed), json_out))
@@ -245,7 +245,7 @@ def bench_latency(
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
 ) -> None:
     """The five processes at real time: per-hop and end-to-end p50/p99/max, deadline misses."""
-    from services.bench import bench_latency as run
+    from services.evaluation.bench_live import bench_latency as run
     from services.provenance import write_json
 
     typer.echo(write_json(run(seconds, model, session), json_out))
@@ -262,7 +262,7 @@ def bench_soak(
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
 ) -> None:
     """The five processes at real time for minutes: RSS growth per process, e2e p99 drift, misses."""
-    from services.bench import bench_soak as run
+    from services.evaluation.bench_live import bench_soak as run
     from services.provenance import write_json
 
     typer.echo(write_json(run(minutes, model, session, sample_s), json_out))
@@ -274,7 +274,7 @@ def bench_gp(
     horizon_frac: Annotated[float, typer.Option(help="Horizon as a fraction of the window.")] = 0.15,
 ) -> None:
     """The paper's Table 1: time per update and log-likelihood per window, against scikit-learn."""
-    from services.predictor.bench_gp import bench, table
+    from services.evaluation.bench_gp import bench, table
     from services.provenance import write_json
 
     result = bench(horizon_frac=horizon_frac)
@@ -288,7 +288,7 @@ def bench_belief(
     cells: Annotated[list[int] | None, typer.Option("--cells", help="Cells per batch (repeatable).")] = None,
 ) -> None:
     """The goal belief's cost per frame when a batch of N cells' frames is updated at once."""
-    from services.predictor.bench_belief import bench, table
+    from services.evaluation.bench_belief import bench, table
     from services.provenance import write_json
 
     result = bench(cells or [1, 10, 100])
@@ -307,7 +307,7 @@ def bench_cells(
     goal_belief: Annotated[bool, typer.Option(help="The predictor publishes the goal belief too.")] = False,
 ) -> None:
     """How many cells one predictor process sustains at 34 Hz with p99 below one frame."""
-    from services.predictor.bench_cells import bench
+    from services.evaluation.bench_cells import bench
     from services.provenance import write_json
 
     typer.echo(write_json(bench(seconds, model, stamps, goal_belief), json_out))
@@ -408,8 +408,8 @@ def timeline_cmd(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the timeline here.")] = None,
 ) -> None:
     """When each strategy changes its decided point along one trial (paper §VI-A.2)."""
+    from services.evaluation.timeline import table, timeline
     from services.provenance import write_json
-    from services.selector.timeline import table, timeline
 
     result = timeline(session, trial, strategy or ["STA", "STB"])
     typer.echo(table(result))
@@ -429,8 +429,8 @@ def predict_eval(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the results here.")] = None,
 ) -> None:
     """The paper's Table 2: RMSE and MAPE at the horizon on recorded sessions."""
+    from services.evaluation.predict_eval import as_json, evaluate, load_trials
     from services.predictor.core import DEFAULT_MODEL, MODELS
-    from services.predictor.evaluate import as_json, evaluate, load_trials
     from services.provenance import write_json
 
     models = model or ["cgp", "egp", "cv", "none"]

@@ -19,6 +19,7 @@ from typing import Any
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from schemas.messages import TrialMetrics
+from services.dataio.sessions import SessionFile, bundled_sessions, load_any_session
 from services.evaluation.figures import prediction_figure, trial_figures
 from services.evaluation.inprocess import RunResult, ServiceArgs, evaluate
 from services.evaluation.pipeline import run_pipeline
@@ -26,7 +27,6 @@ from services.evaluation.report import write_report
 from services.evaluation.runs import SETTLE_S, build_plan, service_args
 from services.provenance import write_json
 from services.tracker_bridge.plan import ReplayPlan
-from services.tracker_bridge.sessions import SessionFile, bundled_sessions, load_any_session
 
 SWEEP_FLAGS = {  # sweep name → (service, flag)
     "r": ("selector", "-r"),  # a one-letter setting: pydantic-settings makes it a short flag

@@ -30,17 +30,17 @@ from schemas.messages import (
     TrialMetrics,
 )
 from schemas.scene import Scene, load_scene
+from services.dataio.sessions import SessionFile, load_session, trial_events
 from services.executor.__main__ import ExecutorSettings, Robot, event_fields, make_robot, state_fields
 from services.predictor.__main__ import PredictorSettings, cell_beliefs, goal_of
 from services.predictor.belief import CellBeliefs
-from services.predictor.core import InputError, Prediction, PredictorCore, Sample, make_model
+from services.predictor.core import InputError, Prediction, PredictorCore, WindowSample, make_model
 from services.recorder.core import TrialBook
 from services.runtime.settings import parse_settings
 from services.selector.__main__ import SelectorSettings, decision_fields
 from services.selector.commitments import Commitments
 from services.tracker_bridge.core import Replay
 from services.tracker_bridge.plan import PlanRun, ReplayPlan
-from services.tracker_bridge.sessions import SessionFile, load_session, trial_events
 
 
 @dataclass(frozen=True)
@@ -196,7 +196,9 @@ def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[Run
     fill()
     while active:
         stepping = [(r, f) for r in active if (f := r.next_frame()) is not None]
-        samples = [Sample(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for _, f in stepping]
+        samples = [
+            WindowSample(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for _, f in stepping
+        ]
         for (run, frame), p in zip(stepping, predictor.step_batch(samples) if samples else [], strict=True):
             run.answer(frame, p)
         for run in [r for r in active if r.done]:

@@ -36,12 +36,12 @@ import numpy.typing as npt
 
 from schemas.messages import TrackerFrame, TrialInfo
 from schemas.scene import Scene
+from services.dataio.importer import read_tracker_csv
+from services.dataio.sessions import load_session
 from services.predictor.belief import BeliefParams, GoalBelief, Prediction
 from services.predictor.core import PredictorCore, make_model
 from services.recorder.metrics import ONSET_M
 from services.selector.goal import Commitment, GoalParams
-from services.tracker_bridge.importer import read_tracker_csv
-from services.tracker_bridge.sessions import load_session
 
 Array = npt.NDArray[np.float64]
 FRACTIONS = (0.1, 0.25, 0.5, 0.75)

@@ -11,10 +11,10 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from services.dataio.sessions import SessionFile
 from services.evaluation.inprocess import ServiceArgs
 from services.selector.core import NEEDS_BELIEF, STRATEGIES
 from services.tracker_bridge.plan import PlanRun, ReplayPlan
-from services.tracker_bridge.sessions import SessionFile
 
 ALL_STRATEGIES = tuple(STRATEGIES)  # STA–STF (the paper's), STV, STG and STGS (beyond it)
 MODES = ("complete", "preempt")

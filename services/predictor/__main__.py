@@ -22,7 +22,14 @@ from schemas.messages import GoalBelief, HandPrediction, TrackerFrame
 from schemas.scene import DEFAULT_SCENE, load_scene
 from services.predictor.belief import BeliefParams, CellBeliefs, TrackFrame
 from services.predictor.belief import Prediction as BeliefInput
-from services.predictor.core import DEFAULT_MODEL, InputError, Prediction, PredictorCore, Sample, make_model
+from services.predictor.core import (
+    DEFAULT_MODEL,
+    InputError,
+    Prediction,
+    PredictorCore,
+    WindowSample,
+    make_model,
+)
 from services.runtime import Node, Received
 from services.runtime.lineage import lineage
 from services.runtime.service import serve
@@ -122,7 +129,9 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
             return
         batch = pending[:]
         pending.clear()
-        samples = [Sample(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for f, _ in batch]
+        samples = [
+            WindowSample(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for f, _ in batch
+        ]
         predicted = core.step_batch(samples)
         answered = [
             (f, p) for (f, _), p in zip(batch, predicted, strict=True) if not isinstance(p, InputError)

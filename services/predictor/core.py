@@ -132,7 +132,7 @@ def make_model(name: str, cv_samples: int = 5) -> Model:
 
 
 @dataclass(frozen=True)
-class Sample:
+class WindowSample:
     """One tracker frame as the predictor needs it."""
 
     cell: str
@@ -246,7 +246,7 @@ class PredictorCore:
     def step(
         self, cell: str, session: str, trial: int, t: float, hand: Vec3, velocity: Vec3 | None
     ) -> Prediction:
-        result = self.step_batch([Sample(cell, session, trial, t, hand, velocity)])[0]
+        result = self.step_batch([WindowSample(cell, session, trial, t, hand, velocity)])[0]
         if isinstance(result, InputError):
             raise result
         return result
@@ -261,7 +261,7 @@ class PredictorCore:
             model.stagger(zlib.crc32(cell.encode()))
         return model
 
-    def _window(self, s: Sample) -> _Track:
+    def _window(self, s: WindowSample) -> _Track:
         """The cell's track with ``s`` appended and the window trimmed."""
         key = (s.session, s.trial)
         track = self._tracks.get(s.cell)
@@ -276,7 +276,7 @@ class PredictorCore:
         track.trim(s.t - self.window_s + 1e-9)
         return track
 
-    def _check_faults(self, track: _Track, s: Sample) -> None:
+    def _check_faults(self, track: _Track, s: WindowSample) -> None:
         """Flag a gap, jump or freeze between the track's newest sample and ``s``."""
         last_t, last_x = float(track.t[-1]), track.x[-1]
         dt = s.t - last_t
@@ -308,7 +308,7 @@ class PredictorCore:
         variance = (max(p.variance[0], floor), max(p.variance[1], floor), max(p.variance[2], floor))
         return Prediction(False, p.mean, variance, p.fit_ms, p.hyperparameters)
 
-    def step_batch(self, samples: list[Sample]) -> list[Prediction | InputError]:
+    def step_batch(self, samples: list[WindowSample]) -> list[Prediction | InputError]:
         """Advance many cells at once; the GP fits run as one batch per round of distinct cells.
 
         ``fit_ms`` of a batched prediction is the batch's time shared equally by its cells.

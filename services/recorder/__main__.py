@@ -36,11 +36,11 @@ from schemas import keys
 from schemas.codec import DecodeError
 from schemas.messages import Message, TrialInfo, TrialMetrics, TrialSummary
 from schemas.scene import DEFAULT_SCENE, load_scene
+from services.dataio.mcap_files import McapRecording
 from services.recorder.core import RecorderCore, TrialBook
 from services.recorder.seqbook import SeqBook
 from services.runtime import Node, Received
 from services.runtime.memory import return_freed_memory
-from services.runtime.recording import McapRecording
 from services.runtime.service import serve
 from services.runtime.settings import ServiceSettings, settings_config
 

@@ -19,13 +19,14 @@ from pydantic import Field
 from schemas import keys
 from schemas.codec import REASONS, DecodeError
 from schemas.messages import RobotState, TrackerFrame
+from services.dataio.samples import frame_from_sample
+from services.dataio.sessions import FRAME_PERIOD_S, bundled_sessions, load_session
 from services.runtime import Node, Received
 from services.runtime.service import CellPublishers, serve
 from services.runtime.settings import ServiceSettings, settings_config
-from services.tracker_bridge.core import LiveSource, Outgoing, Pacer, Replay, frame_from_sample
+from services.tracker_bridge.core import LiveSource, Outgoing, Pacer, Replay
 from services.tracker_bridge.live import UdpJsonSource
 from services.tracker_bridge.plan import ReplayPlan, interleave
-from services.tracker_bridge.sessions import FRAME_PERIOD_S, bundled_sessions, load_session
 
 DOWNSTREAM = ("predictor", "selector", "executor", "recorder")
 

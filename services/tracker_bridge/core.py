@@ -11,22 +11,11 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
-from schemas.messages import Quat, TrackerFrame, TrialInfo, Vec3
+from schemas.messages import TrackerFrame, TrialInfo
+from services.dataio.samples import SessionEvent, TrackerSample
 
 Pacing = Literal["realtime", "speedup", "acked"]
 LOOP_GAP_S = 1.0  # session time between the end of one replayed session and the next
-
-
-@dataclass(frozen=True)
-class Sample:
-    """One tracker reading in plain values (what a live source yields)."""
-
-    t: float
-    hand: Vec3
-    hand_velocity: Vec3 | None = None
-    head_position: Vec3 | None = None
-    head_orientation: Quat | None = None
-    gaze_direction: Vec3 | None = None
 
 
 class LiveSource(Protocol):
@@ -40,17 +29,9 @@ class LiveSource(Protocol):
 
     session_id: str
 
-    def samples(self) -> Iterator[Sample | ValueError | None]: ...
+    def samples(self) -> Iterator[TrackerSample | ValueError | None]: ...
 
     def close(self) -> None: ...
-
-
-@dataclass(frozen=True)
-class SessionEvent:
-    """A recorded session item: a ``TrialInfo`` or a ``TrackerFrame`` with its stored bytes."""
-
-    message: TrackerFrame | TrialInfo
-    payload: bytes
 
 
 @dataclass(frozen=True)
@@ -114,24 +95,6 @@ class Replay:
                 yield Outgoing(msg.model_copy(update=changed), None, stamp)
             else:
                 yield Outgoing(msg, event.payload, stamp)
-
-
-def frame_from_sample(
-    sample: Sample, *, cell: str, seq: int, session: str, trial: int, stamp: float | None = None
-) -> TrackerFrame:
-    return TrackerFrame(
-        cell=cell,
-        seq=seq,
-        frame_seq=seq,
-        stamp=sample.t if stamp is None else stamp,
-        session=session,
-        trial=trial,
-        hand=sample.hand,
-        hand_velocity=sample.hand_velocity,
-        head_position=sample.head_position,
-        head_orientation=sample.head_orientation,
-        gaze_direction=sample.gaze_direction,
-    )
 
 
 @dataclass

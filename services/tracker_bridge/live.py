@@ -14,7 +14,7 @@ import socket
 from collections.abc import Iterator
 from typing import Any
 
-from services.tracker_bridge.core import Sample
+from services.dataio.samples import TrackerSample
 
 OPTIONAL = {"hand_velocity": 3, "head_position": 3, "head_orientation": 4, "gaze_direction": 3}
 
@@ -40,7 +40,7 @@ def _vector(value: Any, size: int, name: str) -> tuple[float, ...]:
     return tuple(out)
 
 
-def sample_from_datagram(data: bytes) -> Sample:
+def sample_from_datagram(data: bytes) -> TrackerSample:
     try:
         obj = json.loads(data)
     except (UnicodeDecodeError, json.JSONDecodeError):
@@ -56,11 +56,11 @@ def sample_from_datagram(data: bytes) -> Sample:
     fields = {
         name: _vector(obj[name], size, name) for name, size in OPTIONAL.items() if obj.get(name) is not None
     }
-    return Sample(t=t, hand=_vector(obj["hand"], 3, "hand"), **fields)  # type: ignore[arg-type]
+    return TrackerSample(t=t, hand=_vector(obj["hand"], 3, "hand"), **fields)  # type: ignore[arg-type]
 
 
 class UdpJsonSource:
-    """Receives datagrams on ``host:port``; ``samples`` yields a ``Sample`` or a ``BadSample`` each."""
+    """Receives datagrams on ``host:port``; ``samples`` yields a ``TrackerSample`` or a ``BadSample`` each."""
 
     def __init__(self, listen: str, session_id: str = "live", poll_s: float = 0.05) -> None:
         host, _, port = listen.rpartition(":")
@@ -70,7 +70,7 @@ class UdpJsonSource:
         self._sock.settimeout(poll_s)
         self.address = self._sock.getsockname()
 
-    def samples(self) -> Iterator[Sample | BadSample | None]:
+    def samples(self) -> Iterator[TrackerSample | BadSample | None]:
         """A sample, a bad one, or None when nothing arrived within the poll period."""
         while True:
             try:

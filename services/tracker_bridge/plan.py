@@ -12,8 +12,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from services.dataio.sessions import SessionFile, trial_events
 from services.tracker_bridge.core import Outgoing, Replay
-from services.tracker_bridge.sessions import SessionFile, trial_events
 
 
 class PlanRun(BaseModel):

@@ -23,8 +23,8 @@ from schemas import keys
 from schemas.codec import DecodeError, decode
 from schemas.keys import Stream
 from schemas.messages import Message, TrackerFrame, TrialInfo
+from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.stack import Stack
-from services.tracker_bridge.sessions import SESSIONS_DIR, load_session
 from tests.conftest import processes, wait_until
 from tests.faults.helpers import FRAME_S, Watcher
 

@@ -19,12 +19,12 @@ import pytest
 from schemas import keys
 from schemas.messages import HandPrediction, TargetDecision, TrackerFrame, Vec3
 from schemas.scene import DEFAULT_SCENE, load_scene
+from services.dataio.samples import TrackerSample
+from services.dataio.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from services.runtime import Node, Received, ServiceSettings
 from services.selector.core import Inputs, strategy_stc, strategy_std
 from services.selector.pairing import MAX_BEHIND
 from services.stack import Stack
-from services.tracker_bridge.core import Sample
-from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from tests.conftest import processes, unique_cell, wait_until
 from tests.faults.helpers import FRAME_S, Watcher
 
@@ -40,7 +40,9 @@ def short_session(path: Path) -> tuple[Path, int]:
     frames = [f for f in load_session(SESSIONS_DIR / "real" / "kinesis-cc25.mcap").frames if f.trial == 0]
     t0 = frames[0].stamp
     kept = [f for f in frames if WINDOW_S[0] <= f.stamp - t0 < WINDOW_S[1]]
-    samples = [Sample(t=f.stamp - kept[0].stamp, hand=f.hand, hand_velocity=f.hand_velocity) for f in kept]
+    samples = [
+        TrackerSample(t=f.stamp - kept[0].stamp, hand=f.hand, hand_velocity=f.hand_velocity) for f in kept
+    ]
     trial = TrialRecord(samples, 2, 11, "kinesis-cc25", f"kinesis-cc25 trial 0, {WINDOW_S} s")
     return write_session(path, "lying", [trial]), len(samples)
 

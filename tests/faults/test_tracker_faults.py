@@ -15,9 +15,9 @@ from schemas import keys
 from schemas.codec import decode
 from schemas.messages import ExecutorEvent, HandPrediction, RobotState, TargetDecision, TrackerFrame
 from schemas.scene import DEFAULT_SCENE, load_scene
-from services.runtime.recording import read_messages
-from services.tracker_bridge.core import Sample
-from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
+from services.dataio.mcap_files import read_messages
+from services.dataio.samples import TrackerSample
+from services.dataio.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from tests.conftest import processes, wait_until
 from tests.faults.helpers import Watcher
 
@@ -36,7 +36,7 @@ def faulty_session(path: Path) -> Path:
     scene = load_scene(DEFAULT_SCENE)
     person = np.array(scene.human.centre)
 
-    def samples(fault: str) -> list[Sample]:
+    def samples(fault: str) -> list[TrackerSample]:
         out = []
         for f in base:
             t, hand = f.stamp, np.array(f.hand)
@@ -52,7 +52,7 @@ def faulty_session(path: Path) -> Path:
                     if first <= base.index(f) < first + n:
                         toward = (person - hand) / np.linalg.norm(person - hand)
                         hand = hand + JUMP_M * toward
-            out.append(Sample(t=t, hand=(float(hand[0]), float(hand[1]), float(hand[2]))))
+            out.append(TrackerSample(t=t, hand=(float(hand[0]), float(hand[1]), float(hand[2]))))
         return out
 
     trials = [TrialRecord(samples(k), 2, 11, "faults", k) for k in ("clean", "dropout", "frozen", "jump")]

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from services.dataio.sessions import SESSIONS_DIR, SessionFile, load_session
 from services.evaluation.command import run_eval
-from services.tracker_bridge.sessions import SESSIONS_DIR, SessionFile, load_session
 
 pytestmark = pytest.mark.integration
 

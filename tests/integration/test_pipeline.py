@@ -14,10 +14,10 @@ import pytest
 from schemas import keys
 from schemas.codec import decode
 from schemas.messages import HandPrediction, RobotState, TargetDecision, TrackerFrame, TrialSummary
-from services.runtime.recording import read_messages
+from services.dataio.mcap_files import read_messages
+from services.dataio.samples import TrackerSample
+from services.dataio.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from services.stack import REPO, Stack
-from services.tracker_bridge.core import Sample
-from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from tests.conftest import processes, wait_until
 
 pytestmark = pytest.mark.integration
@@ -101,7 +101,7 @@ def short_session(path: Path) -> Path:
     trials = []
     for start, (a, b) in ((0, (2, 11)), (400, (5, 18))):
         chunk = frames[start : start + 102]
-        trials.append(TrialRecord([Sample(t=f.stamp, hand=f.hand) for f in chunk], a, b, "test"))
+        trials.append(TrialRecord([TrackerSample(t=f.stamp, hand=f.hand) for f in chunk], a, b, "test"))
     return write_session(path, "short", trials)
 
 

@@ -12,9 +12,9 @@ import pytest
 
 from schemas import keys
 from schemas.messages import TargetDecision, TrackerFrame
+from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.runtime import Node, Received, ServiceSettings
 from services.stack import Stack
-from services.tracker_bridge.sessions import SESSIONS_DIR, load_session
 from tests.conftest import processes, unique_cell, wait_until
 
 pytestmark = pytest.mark.integration

@@ -74,12 +74,12 @@ import pytest
 from schemas import keys
 from schemas.codec import decode
 from schemas.messages import ExecutorEvent, HandPrediction, Message, RobotState, TargetDecision
+from services.dataio.mcap_files import read_messages
+from services.dataio.sessions import SESSIONS_DIR
 from services.recorder.latency import hop_latencies, summarise
-from services.runtime.recording import read_messages
 from services.stack import REPO
 from services.tools.credentials import Layout, write_credentials
 from services.tools.relay import Faults, Relay
-from services.tracker_bridge.sessions import SESSIONS_DIR
 from tests.conftest import wait_until
 
 pytestmark = pytest.mark.netns

@@ -26,9 +26,9 @@ import zenoh
 from schemas import keys
 from schemas.codec import DecodeError, check_size, decode
 from schemas.messages import ServiceStatus, TargetDecision, TrackerFrame
+from services.dataio.sessions import SESSIONS_DIR
 from services.runtime.session import load_config
 from services.stack import Stack
-from services.tracker_bridge.sessions import SESSIONS_DIR
 from tests.conftest import processes, wait_until
 from tests.faults.helpers import FRAME_S, Watcher
 

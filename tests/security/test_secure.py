@@ -26,12 +26,12 @@ import zenoh
 from schemas import keys
 from schemas.codec import decode, encode, encoding_for
 from schemas.messages import RobotState, ServiceStatus, TargetDecision
+from services.dataio.samples import TrackerSample
+from services.dataio.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from services.runtime.session import load_config, open_session
 from services.stack import HAPTICFLOW, REPO, Stack, free_endpoint
 from services.tools.acl import ROLES
 from services.tools.credentials import Layout, read_users, write_credentials
-from services.tracker_bridge.core import Sample
-from services.tracker_bridge.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from tests.conftest import unique_cell, wait_until
 
 pytestmark = [
@@ -53,7 +53,7 @@ def short_session(path: Path) -> Path:
     trials = []
     for start, (a, b) in ((0, (2, 11)), (400, (5, 18))):
         chunk = frames[start : start + TRIAL_FRAMES]
-        trials.append(TrialRecord([Sample(t=f.stamp, hand=f.hand) for f in chunk], a, b, "test"))
+        trials.append(TrialRecord([TrackerSample(t=f.stamp, hand=f.hand) for f in chunk], a, b, "test"))
     return write_session(path, "short", trials)
 
 

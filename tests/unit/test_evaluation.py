@@ -7,19 +7,19 @@ from pathlib import Path
 import pytest
 
 from schemas.messages import TrackerFrame, TrialInfo
-from services.evaluation.command import parse_sweep
-from services.evaluation.report import TABLES, improvements, table_rows
-from services.evaluation.runs import build_plan, cell_name, service_args
-from services.runtime.cells import for_cell
-from services.selector.__main__ import SelectorSettings
-from services.tracker_bridge.plan import PlanRun, ReplayPlan, interleave
-from services.tracker_bridge.sessions import (
+from services.dataio.sessions import (
     FRAME_PERIOD_S,
     SESSIONS_DIR,
     SessionFile,
     load_session,
     trial_events,
 )
+from services.evaluation.command import parse_sweep
+from services.evaluation.report import TABLES, improvements, table_rows
+from services.evaluation.runs import build_plan, cell_name, service_args
+from services.runtime.cells import for_cell
+from services.selector.__main__ import SelectorSettings
+from services.tracker_bridge.plan import PlanRun, ReplayPlan, interleave
 
 pytestmark = pytest.mark.unit
 

@@ -139,16 +139,16 @@ def test_each_cell_has_its_own_model_state() -> None:
 def test_a_batch_of_cells_gives_what_each_cell_gives_alone(name: str) -> None:
     """Cells of different window lengths (one starts later) fitted in one batch get exactly what
     each gets fitted alone: mean, variance and every hyperparameter."""
-    from services.predictor.core import Sample
+    from services.predictor.core import WindowSample
 
     batched = PredictorCore(lambda: make_model(name), 2.0, 0.3)
     alone = {c: PredictorCore(lambda: make_model(name), 2.0, 0.3) for c in ("a", "b", "c")}
     for k in range(90):
         t = k / 34
         samples = [
-            Sample("a", "s", 0, t, (0.3 * t, 0.1, 0.0), None),
-            Sample("b", "s", 0, t, (0.0, -0.2 * t, 0.5 + 0.1 * np.sin(3 * t)), None),
-        ] + ([Sample("c", "s", 0, t, (0.2 * np.cos(t), 0.0, 0.1 * t), None)] if k >= 30 else [])
+            WindowSample("a", "s", 0, t, (0.3 * t, 0.1, 0.0), None),
+            WindowSample("b", "s", 0, t, (0.0, -0.2 * t, 0.5 + 0.1 * np.sin(3 * t)), None),
+        ] + ([WindowSample("c", "s", 0, t, (0.2 * np.cos(t), 0.0, 0.1 * t), None)] if k >= 30 else [])
         together = batched.step_batch(samples)
         for s, p in zip(samples, together, strict=True):
             q = alone[s.cell].step(s.cell, s.session, s.trial, s.t, s.hand, s.velocity)
@@ -185,12 +185,12 @@ def test_mis_sized_batch_arguments_are_refused() -> None:
 
 
 def test_two_frames_of_one_cell_in_a_batch_are_fitted_in_order() -> None:
-    from services.predictor.core import InputError, Sample
+    from services.predictor.core import InputError, WindowSample
 
     core = PredictorCore(lambda: make_model("cgp"), 2.0, 0.3)
     out = core.step_batch(
-        [Sample("a", "s", 0, k / 34, (k * 0.01, 0.0, 0.0), None) for k in range(10)]
-        + [Sample("a", "s", 0, 0.0, (0.0, 0.0, 0.0), None)]
+        [WindowSample("a", "s", 0, k / 34, (k * 0.01, 0.0, 0.0), None) for k in range(10)]
+        + [WindowSample("a", "s", 0, 0.0, (0.0, 0.0, 0.0), None)]
     )
     assert len(out) == 11 and isinstance(out[-1], InputError)
 

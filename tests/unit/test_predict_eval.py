@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.predictor.evaluate import as_json, evaluate, load_trials
-from services.tracker_bridge.synthetic import min_jerk
+from services.dataio.synthetic import min_jerk
+from services.evaluation.predict_eval import as_json, evaluate, load_trials
 
 pytestmark = pytest.mark.unit
 

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from schemas import keys
 from schemas.codec import encode
 from schemas.messages import TrackerFrame
-from services.runtime.recording import McapRecording, read_messages, read_metadata
+from services.dataio.mcap_files import McapRecording, read_messages, read_metadata
 
 pytestmark = pytest.mark.unit
 TOPIC = keys.TRACKER_FRAME.key("cell0")

@@ -26,7 +26,7 @@ from schemas.messages import (
     TrialInfo,
     TrialSummary,
 )
-from services.tracker_bridge.sessions import SESSIONS_DIR, load_session
+from services.dataio.sessions import SESSIONS_DIR, load_session
 from tests.unit.test_codec import EXAMPLES
 
 pytestmark = pytest.mark.unit

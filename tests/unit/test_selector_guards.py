@@ -15,6 +15,7 @@ from pydantic import ValidationError
 
 from schemas.messages import HandPrediction, TrackerFrame
 from schemas.scene import DEFAULT_SCENE, load_scene
+from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.predictor.core import PredictorCore, make_model
 from services.runtime import Received
 from services.runtime.settings import parse_settings
@@ -22,7 +23,6 @@ from services.selector.__main__ import HARD_MAX_WAIT_MS, SelectorSettings, arriv
 from services.selector.core import NEEDS_PREDICTION, STRATEGIES, WITHOUT_PREDICTION, Fallback, Inputs, Params
 from services.selector.guards import STAMP_TOLERANCE_S, Reach, check_prediction, screened
 from services.selector.pairing import HARD_MAX_WAIT_S, MAX_BEHIND, SILENT_AFTER, Pairing, Ready
-from services.tracker_bridge.sessions import SESSIONS_DIR, load_session
 
 pytestmark = pytest.mark.unit
 SCENE = load_scene(DEFAULT_SCENE)

@@ -14,12 +14,13 @@ from schemas.codec import decode, encode
 from schemas.keys import parse_key
 from schemas.messages import TrackerFrame, TrialInfo
 from schemas.scene import load_scene
-from services.runtime.recording import McapRecording, read_messages, read_metadata
-from services.tracker_bridge.bundle import generate_bundle
-from services.tracker_bridge.core import Pacer, Replay, SessionEvent
-from services.tracker_bridge.importer import read_assembly, read_kinesis, read_tracker_csv
-from services.tracker_bridge.sessions import SESSIONS_DIR, bundled_sessions, load_session, write_session
-from services.tracker_bridge.synthetic import TRAJECTORIES, reach_duration, synth_sessions
+from services.dataio.bundle import generate_bundle
+from services.dataio.importer import read_assembly, read_kinesis, read_tracker_csv
+from services.dataio.mcap_files import McapRecording, read_messages, read_metadata
+from services.dataio.samples import SessionEvent
+from services.dataio.sessions import SESSIONS_DIR, bundled_sessions, load_session, write_session
+from services.dataio.synthetic import TRAJECTORIES, reach_duration, synth_sessions
+from services.tracker_bridge.core import Pacer, Replay
 from tests.approx import first_difference, text_difference
 from tests.conftest import SHARED_DATA
 

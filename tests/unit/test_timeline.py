@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from services.selector.timeline import table, timeline
-from services.tracker_bridge.sessions import SESSIONS_DIR
+from services.dataio.sessions import SESSIONS_DIR
+from services.evaluation.timeline import table, timeline
 
 pytestmark = pytest.mark.unit
 

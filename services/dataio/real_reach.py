@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from schemas.scene import Scene
-from services.tracker_bridge.core import Sample
-from services.tracker_bridge.importer import ImportReport, ReachTrial, read_kinesis
-from services.tracker_bridge.sessions import FRAME_PERIOD_S, TrialRecord
-from services.tracker_bridge.synthetic import TRAJECTORIES
+from services.dataio.importer import ImportReport, ReachTrial, read_kinesis
+from services.dataio.samples import TrackerSample
+from services.dataio.sessions import FRAME_PERIOD_S, TrialRecord
+from services.dataio.synthetic import TRAJECTORIES
 
 REST_S = (5.0, 7.0)
 HOLD_S = 5.0
@@ -137,7 +137,9 @@ def real_reach_trials(scene: Scene, source: Path, seed: int) -> tuple[list[Trial
         a, b = np.array(scene.point(start).position), np.array(scene.point(end).position)
         rows = resample_nearest(map_reach(trial, a, b, float(rng.uniform(*REST_S))))
         samples = [
-            Sample(t=float(r[0]), hand=(round(float(r[1]), 6), round(float(r[2]), 6), round(float(r[3]), 6)))
+            TrackerSample(
+                t=float(r[0]), hand=(round(float(r[1]), 6), round(float(r[2]), 6), round(float(r[3]), 6))
+            )
             for r in rows
         ]
         records.append(

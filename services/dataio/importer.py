@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from services.tracker_bridge.core import Sample
-from services.tracker_bridge.sessions import TrialRecord
+from services.dataio.samples import TrackerSample
+from services.dataio.sessions import TrialRecord
 
 HAND = ("hand_x", "hand_y", "hand_z")
 VEL = ("hand_vx", "hand_vy", "hand_vz")
@@ -170,7 +170,7 @@ def read_tracker_csv(path: Path | str) -> tuple[list[TrialRecord], ImportReport]
                     source=f"CSV import of {path.name}",
                 )
             record.samples.append(
-                Sample(
+                TrackerSample(
                     t=t,
                     hand=(hand[0], hand[1], hand[2]),  # type: ignore[arg-type]
                     hand_velocity=_group(row, VEL, line, report),  # type: ignore[arg-type]

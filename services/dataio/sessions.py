@@ -17,8 +17,8 @@ from schemas import keys
 from schemas.codec import DecodeError, decode, encode
 from schemas.keys import parse_key
 from schemas.messages import TrackerFrame, TrialInfo
-from services.runtime.recording import McapRecording, read_messages, read_metadata
-from services.tracker_bridge.core import Sample, SessionEvent, frame_from_sample
+from services.dataio.mcap_files import McapRecording, read_messages, read_metadata
+from services.dataio.samples import SessionEvent, TrackerSample, frame_from_sample
 
 SESSIONS_DIR = Path(__file__).resolve().parents[2] / "sessions"
 FRAME_PERIOD_S = 1.0 / 34.0
@@ -26,7 +26,7 @@ FRAME_PERIOD_S = 1.0 / 34.0
 
 @dataclass
 class TrialRecord:
-    samples: list[Sample]
+    samples: list[TrackerSample]
     from_point: int | None = None
     to_point: int | None = None
     participant: str | None = None
@@ -164,7 +164,7 @@ def load_any_session(path: Path | str, cache_dir: Path) -> SessionFile:
     path = Path(path)
     if path.suffix.lower() != ".csv":
         return load_session(path)
-    from services.tracker_bridge.importer import read_tracker_csv
+    from services.dataio.importer import read_tracker_csv
 
     out = cache_dir / f"{path.stem}.mcap"
     if not out.exists() or out.stat().st_mtime < path.stat().st_mtime:

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from services.dataio.importer import read_tracker_csv
+from services.dataio.sessions import load_session
 from services.predictor.core import PredictorCore, make_model
-from services.tracker_bridge.importer import read_tracker_csv
-from services.tracker_bridge.sessions import load_session
 
 MAPE_MIN_M = 0.05
 MOVING_M_S = 0.1

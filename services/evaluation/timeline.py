@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 from schemas.scene import DEFAULT_SCENE, load_scene
+from services.dataio.sessions import load_session
 from services.predictor.core import DEFAULT_MODEL, PredictorCore, make_model
 from services.selector.core import Inputs, Params, get_strategy
-from services.tracker_bridge.sessions import load_session
 
 
 @dataclass(frozen=True)

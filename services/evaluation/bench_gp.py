@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.predictor.gp.models import (
     CONVERGED,
     BasicGP,
@@ -33,7 +34,6 @@ from services.predictor.gp.models import (
     velocities,
 )
 from services.predictor.gp.statespace import maximise
-from services.tracker_bridge.sessions import SESSIONS_DIR, load_session
 
 WINDOWS_S = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 TICKS = 150

@@ -26,10 +26,10 @@ import numpy as np
 from schemas import keys
 from schemas.codec import DecodeError, decode, encode
 from schemas.messages import HandPrediction, TrackerFrame
+from services.dataio.sessions import bundled_sessions, load_session
 from services.runtime import Node, ServiceSettings
 from services.runtime.node import Publisher
 from services.stack import Stack, free_endpoint
-from services.tracker_bridge.sessions import bundled_sessions, load_session
 
 FRAME_S = 1.0 / 34.0
 BUDGET_MS = FRAME_S * 1e3

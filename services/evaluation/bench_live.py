@@ -19,10 +19,10 @@ from typing import Any
 from schemas.codec import decode
 from schemas.keys import TRACKER_FRAME, parse_key
 from schemas.messages import Message, RobotState, TargetDecision, TrialInfo
+from services.dataio.mcap_files import read_messages
+from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.recorder.latency import hop_latencies, summarise
-from services.runtime.recording import read_messages
 from services.stack import Stack, free_endpoint
-from services.tracker_bridge.sessions import SESSIONS_DIR, load_session
 
 DONE = re.compile(r"done: (\d+) frames in ([\d.]+) s")
 

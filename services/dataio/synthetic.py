@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from schemas.scene import Scene
-from services.tracker_bridge.core import Sample
-from services.tracker_bridge.sessions import FRAME_PERIOD_S, TrialRecord
+from services.dataio.samples import TrackerSample
+from services.dataio.sessions import FRAME_PERIOD_S, TrialRecord
 
 TRAJECTORIES: tuple[tuple[int, int], ...] = ((2, 11), (5, 18), (5, 11), (5, 15), (12, 15), (3, 4), (17, 16))
 DEFAULT_SEED = 20230613
@@ -123,7 +123,7 @@ def synth_trial(
     head_q = _yaw_pitch_quat(gaze, 0.6)
 
     samples = [
-        Sample(
+        TrackerSample(
             t=float(t[i]),
             hand=_vec(hand[i]),
             hand_velocity=_vec(hand_velocity[i]),
@@ -138,6 +138,7 @@ def synth_trial(
         )
         for i in range(n)
     ]
+    # the source text the bundled sessions carry (the module now lives in services/dataio)
     return TrialRecord(
         samples, start, end, who.name, "synthetic min-jerk model (services/tracker_bridge/synthetic.py)"
     )

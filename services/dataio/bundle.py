@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from schemas.scene import load_scene
-from services.tracker_bridge.importer import write_report
-from services.tracker_bridge.real_reach import real_reach_trials
-from services.tracker_bridge.sessions import SESSIONS_DIR, write_session
-from services.tracker_bridge.synthetic import DEFAULT_SEED, synth_sessions
+from services.dataio.importer import write_report
+from services.dataio.real_reach import real_reach_trials
+from services.dataio.sessions import SESSIONS_DIR, write_session
+from services.dataio.synthetic import DEFAULT_SEED, synth_sessions
 
 KINESIS_SOURCE = SESSIONS_DIR / "sources" / "kinesis" / "rtgData.txt"
 
@@ -23,6 +23,8 @@ def generate_bundle(out_dir: Path = SESSIONS_DIR, seed: int | None = None) -> li
                 out_dir / "synthetic" / f"{session_id}.mcap",
                 session_id,
                 trials,
+                # the generator's module as the bundled files record it (it moved to services.dataio since;
+                # renaming it here would make the regenerated bundle differ from the committed one)
                 metadata={"generator": "services.tracker_bridge.synthetic", "seed": str(seed)},
             )
         )
@@ -34,7 +36,7 @@ def generate_bundle(out_dir: Path = SESSIONS_DIR, seed: int | None = None) -> li
             "kinesis-cc25",
             trials,
             metadata={
-                "generator": "services.tracker_bridge.real_reach",
+                "generator": "services.tracker_bridge.real_reach",  # as recorded: see above
                 "seed": str(seed),
                 "source": "sessions/sources/kinesis/rtgData.txt (MIT)",
             },
