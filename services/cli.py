@@ -471,7 +471,7 @@ def intent_eval(
         read_points,
         scene_points,
     )
-    from services.predictor.__main__ import PredictorSettings
+    from services.predictor.settings import PredictorSettings
     from services.provenance import write_json
     from services.runtime.settings import parse_settings
 
@@ -482,7 +482,7 @@ def intent_eval(
             f"unknown method(s) {unknown}; known: {', '.join((*METHODS, *EXTRA_METHODS))}"
         )
     chosen = read_points(points) if points is not None else scene_points(load_scene(DEFAULT_SCENE))
-    from services.selector.__main__ import SelectorSettings
+    from services.selector.settings import SelectorSettings
 
     predictor = parse_settings(PredictorSettings, [])
     selector = parse_settings(SelectorSettings, []).params()  # stg: the selector's commitment

@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 
 from services.dataio.sessions import SESSIONS_DIR, load_session
-from services.predictor.__main__ import PredictorSettings, cell_beliefs, goals_of
+from services.predictor.answers import goals_of
 from services.predictor.core import Prediction
+from services.predictor.settings import PredictorSettings, cell_beliefs
 
 DEFAULT_SESSION = SESSIONS_DIR / "synthetic" / "synthetic-p01.mcap"
 

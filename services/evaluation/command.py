@@ -120,7 +120,7 @@ def figures(
     t0 = run.info.stamp
     pairs = [(f, p) for f, p in zip(run.frames, run.predictions, strict=True) if p is not None and p.valid]
     if pairs:
-        from services.predictor.__main__ import PredictorSettings
+        from services.predictor.settings import PredictorSettings
         from services.runtime.settings import parse_settings
 
         predictor = parse_settings(PredictorSettings, list(args.predictor))

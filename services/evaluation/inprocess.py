@@ -32,13 +32,15 @@ from schemas.messages import (
 from schemas.scene import Scene, load_scene
 from services.dataio.sessions import SessionFile, load_session, trial_events
 from services.executor.__main__ import ExecutorSettings, Robot, event_fields, make_robot, state_fields
-from services.predictor.__main__ import PredictorSettings, cell_beliefs, goal_of
+from services.predictor.answers import goal_of
 from services.predictor.belief import CellBeliefs
 from services.predictor.core import InputError, Prediction, PredictorCore, WindowSample, make_model
+from services.predictor.settings import PredictorSettings, cell_beliefs
 from services.recorder.core import TrialBook
 from services.runtime.settings import parse_settings
-from services.selector.__main__ import SelectorSettings, decision_fields
 from services.selector.commitments import Commitments
+from services.selector.fields import decision_fields
+from services.selector.settings import SelectorSettings
 from services.tracker_bridge.core import Replay
 from services.tracker_bridge.plan import PlanRun, ReplayPlan
 

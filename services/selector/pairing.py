@@ -204,3 +204,10 @@ class Pairing(Generic[F, P]):
             del early[seq]  # their frames were decided without them
             self.late_predictions += 1
         return out
+
+
+def arrived(recv_wall: float, now_monotonic: float, now_wall: float) -> float:
+    """When a message received at wall time ``recv_wall`` came, on the monotonic clock: not when this
+    thread got to it, so a stall of the selector itself does not turn a prediction that came in time
+    into a deadline miss."""
+    return now_monotonic - max(0.0, now_wall - recv_wall)

@@ -10,7 +10,6 @@ from schemas.scene import Scene, ScenePoint
 from services.evaluation.command import SWEEP_FLAGS, parse_sweep
 from services.evaluation.runs import service_args
 from services.runtime.settings import parse_settings
-from services.selector.__main__ import SelectorSettings
 from services.selector.core import (
     AlphaOn,
     Inputs,
@@ -22,6 +21,7 @@ from services.selector.core import (
     strategy_stv,
     within,
 )
+from services.selector.settings import SelectorSettings
 from tests.unit.test_strategies import SCENE, Gaze  # its safe points, plane, person and robot
 
 pytestmark = pytest.mark.unit

@@ -129,8 +129,9 @@ def test_a_hand_slowing_near_a_point_favours_it_over_one_behind_it() -> None:
 
 def test_the_predictor_publishes_a_valid_belief_begun_anew_each_trial() -> None:
     from schemas.messages import TrackerFrame
-    from services.predictor.__main__ import PredictorSettings, cell_beliefs, goal_of
+    from services.predictor.answers import goal_of
     from services.predictor.core import Prediction as Predicted
+    from services.predictor.settings import PredictorSettings, cell_beliefs
 
     beliefs = cell_beliefs(PredictorSettings(goal_belief=True))
     assert cell_beliefs(PredictorSettings(goal_belief=False)) is None
@@ -182,8 +183,9 @@ def test_a_batch_of_cells_equals_each_cell_alone() -> None:
 def test_the_published_belief_is_a_valid_message() -> None:
     from schemas.messages import GoalBelief as GoalMessage
     from schemas.messages import TrackerFrame
-    from services.predictor.__main__ import PredictorSettings, cell_beliefs, goal_of
+    from services.predictor.answers import goal_of
     from services.predictor.core import Prediction as Predicted
+    from services.predictor.settings import PredictorSettings, cell_beliefs
 
     beliefs = cell_beliefs(PredictorSettings(goal_belief=True))
     predicted = Predicted(valid=True, mean=(0.3, 0.2, 0.4), variance=(1e-4,) * 3, fit_ms=1.0)

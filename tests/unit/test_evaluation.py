@@ -18,7 +18,7 @@ from services.evaluation.command import parse_sweep
 from services.evaluation.report import TABLES, improvements, table_rows
 from services.evaluation.runs import build_plan, cell_name, service_args
 from services.runtime.cells import for_cell
-from services.selector.__main__ import SelectorSettings
+from services.selector.settings import SelectorSettings
 from services.tracker_bridge.plan import PlanRun, ReplayPlan, interleave
 
 pytestmark = pytest.mark.unit

@@ -4,7 +4,6 @@ the silence of a token with nothing behind it, and the checks of a prediction ag
 from __future__ import annotations
 
 import math
-import time
 from functools import partial
 from typing import Any, cast
 
@@ -17,12 +16,12 @@ from schemas.messages import HandPrediction, TrackerFrame
 from schemas.scene import DEFAULT_SCENE, load_scene
 from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.predictor.core import PredictorCore, make_model
-from services.runtime import Received
 from services.runtime.settings import parse_settings
-from services.selector.__main__ import HARD_MAX_WAIT_MS, SelectorSettings, arrived, decision_fields
 from services.selector.core import NEEDS_PREDICTION, STRATEGIES, WITHOUT_PREDICTION, Fallback, Inputs, Params
+from services.selector.fields import decision_fields
 from services.selector.guards import STAMP_TOLERANCE_S, Reach, check_prediction, screened
-from services.selector.pairing import HARD_MAX_WAIT_S, MAX_BEHIND, SILENT_AFTER, Pairing, Ready
+from services.selector.pairing import HARD_MAX_WAIT_S, MAX_BEHIND, SILENT_AFTER, Pairing, Ready, arrived
+from services.selector.settings import HARD_MAX_WAIT_MS, SelectorSettings
 
 pytestmark = pytest.mark.unit
 SCENE = load_scene(DEFAULT_SCENE)
@@ -87,11 +86,9 @@ def test_frames_and_predictions_are_timed_by_their_arrival_not_by_when_the_selec
     """A selector stalled 0.5 s times what queued meanwhile from its arrival (so a prediction that
     came in time is still in time), and nothing from the future (a clock step)."""
 
-    def received(recv_wall: float) -> Received:
-        return Received(key="k", cell="c", recv_wall=recv_wall, pub_wall=None, payload=b"")
-
-    assert arrived(received(time.time() - 0.5)) == pytest.approx(time.monotonic() - 0.5, abs=0.05)
-    assert arrived(received(time.time() + 60)) <= time.monotonic()
+    now_mono, now_wall = 1000.0, 1_700_000_000.0  # the two clocks, passed in: exact, no sleeping
+    assert arrived(now_wall - 0.5, now_mono, now_wall) == now_mono - 0.5
+    assert arrived(now_wall + 60, now_mono, now_wall) == now_mono  # a clock step: not from the future
 
 
 def test_a_real_time_stream_is_not_held_behind_a_long_wait() -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 
-from services.predictor.__main__ import PredictorSettings
+from services.predictor.settings import PredictorSettings
 from services.runtime.settings import SERVICE_CONFIG_DIR, parse_settings
 
 pytestmark = pytest.mark.unit

@@ -12,7 +12,6 @@ from schemas.messages import GoalBelief, HandPrediction, TrackerFrame
 from schemas.scene import HumanSphere, PartitionPlane, RobotBase, Scene, ScenePoint
 from services.evaluation.runs import service_args
 from services.runtime.settings import parse_settings
-from services.selector.__main__ import SelectorSettings, decision_fields
 from services.selector.commitments import Commitments
 from services.selector.core import (
     Fallback,
@@ -24,6 +23,8 @@ from services.selector.core import (
     strategy_stg,
     strategy_stgs,
 )
+from services.selector.fields import decision_fields
+from services.selector.settings import SelectorSettings
 
 pytestmark = pytest.mark.unit
 
