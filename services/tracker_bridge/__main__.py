@@ -11,46 +11,19 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
-from typing import Literal
-
-from pydantic import Field
 
 from schemas import keys
-from schemas.codec import REASONS, DecodeError
+from schemas.codec import DecodeError
 from schemas.messages import RobotState, TrackerFrame
 from services.dataio.samples import frame_from_sample
 from services.dataio.sessions import FRAME_PERIOD_S, bundled_sessions, load_session
 from services.runtime import Node, Received
 from services.runtime.service import CellPublishers, serve
-from services.runtime.settings import ServiceSettings, settings_config
-from services.tracker_bridge.core import LiveSource, Outgoing, Pacer, Replay
+from services.tracker_bridge.core import LiveSource, Pacer, Replay
+from services.tracker_bridge.flow import Acks, LiveChecks, ReplayStats, rounds
 from services.tracker_bridge.live import UdpJsonSource
 from services.tracker_bridge.plan import ReplayPlan, interleave
-
-DOWNSTREAM = ("predictor", "selector", "executor", "recorder")
-
-
-class BridgeSettings(ServiceSettings):
-    model_config = settings_config("tracker_bridge")
-    sessions: list[Path] = Field(default_factory=list, description="Session files (default: all bundled).")
-    pacing: Literal["realtime", "speedup", "acked"] = "realtime"
-    speed: float = Field(default=1.0, gt=0, description="Replay speed factor for 'speedup'.")
-    loop: bool = False
-    inflight: int = Field(default=1, ge=1, description="Frames ahead of the last acknowledged one ('acked').")
-    ack_timeout_s: float = Field(default=2.0, gt=0)
-    wait_for: list[str] = Field(
-        default_factory=lambda: list(DOWNSTREAM),
-        description="Services whose liveliness tokens must be up before replay.",
-    )
-    wait_timeout_s: float = Field(default=60.0, gt=0)
-    exit_when_done: bool = True
-    source: Literal["sessions", "udp"] = Field(
-        default="sessions", description="Recorded sessions or a live tracker."
-    )
-    udp_listen: str = Field(default="127.0.0.1:7460", description="host:port of the live UDP JSON source.")
-    live_session: str = Field(default="live", description="Session id of live frames.")
-    plan: Path | None = Field(default=None, description="A replay plan (JSON): trials side by side.")
+from services.tracker_bridge.settings import BridgeSettings
 
 
 class Bridge:
@@ -63,37 +36,22 @@ class Bridge:
         if self.plan is not None:
             paths = sorted({r.session for r in self.plan.runs})
         self.sessions = [load_session(p) for p in paths] if settings.source == "sessions" else []
-        self.acked_by_cell: dict[str, int] = {}
         self.replay = Replay(node.cell)
         self.frames = node.publisher(keys.TRACKER_FRAME)
         self.trials = node.publisher(keys.TRACKER_TRIAL)
-        self.acked = -1
-        self.ack_timeouts = 0
-        self.published = 0
-        self.loops = 0
+        self.acks = Acks()
+        self.stats = ReplayStats()
         self.alive: set[str] = set()
         self.started_wall: float | None = None
-        self.max_lag_s = 0.0  # how late a paced frame left after its due time, worst case
-        self.late_frames = 0  # frames that left more than one frame period late
         node.subscribe(keys.EXECUTOR_STATE, self._on_state)
         node.subscribe_liveliness(f"{keys.ROOT}/{node.cell}/alive/*", self._on_liveliness)
         node.status_extra = self._extra
 
     def _extra(self) -> dict[str, float | int | str]:
-        elapsed = time.time() - self.started_wall if self.started_wall else 0.0
-        return {
-            "frames_published": self.published,
-            "loops": self.loops,
-            "ack_timeouts": self.ack_timeouts,
-            "frames_per_s": round(self.published / elapsed, 1) if elapsed > 0 else 0.0,
-            "max_lag_ms": round(self.max_lag_s * 1e3, 2),
-            "late_frames": self.late_frames,
-        }
+        return self.stats.status(time.time() - self.started_wall if self.started_wall else 0.0)
 
     def _on_state(self, state: RobotState, _received: Received) -> None:
-        self.acked = max(self.acked, state.frame_seq)
-        if self.plan is not None:
-            self.acked_by_cell[state.cell] = max(self.acked_by_cell.get(state.cell, -1), state.frame_seq)
+        self.acks.on_state(state.cell, state.frame_seq)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         service = key.rsplit("/", 1)[-1]
@@ -139,17 +97,14 @@ class Bridge:
                     else:
                         publisher.put(out.message)
                     if isinstance(out.message, TrackerFrame):
-                        self.published += 1
-                        if due is not None:
-                            lag = time.time() - due
-                            self.max_lag_s = max(self.max_lag_s, lag)
-                            self.late_frames += lag > FRAME_PERIOD_S / pacer.speed
+                        lag = time.time() - due if due is not None else None
+                        self.stats.frame_sent(lag, FRAME_PERIOD_S / pacer.speed)
                         if s.pacing == "acked":
                             self._await_ack(out.message.seq - s.inflight + 1)
                     else:
                         self.node.poll(0)
-                log.info("session %s replayed (%d frames so far)", session.path.name, self.published)
-            self.loops += 1
+                log.info("session %s replayed (%d frames so far)", session.path.name, self.stats.published)
+            self.stats.loops += 1
             if not s.loop:
                 break
         if s.pacing == "acked":
@@ -157,10 +112,10 @@ class Bridge:
         elapsed = time.time() - self.started_wall
         log.info(
             "done: %d frames in %.2f s (%.0f frames/s), %d ack timeouts",
-            self.published,
+            self.stats.published,
             elapsed,
-            self.published / elapsed if elapsed else 0.0,
-            self.ack_timeouts,
+            self.stats.published / elapsed if elapsed else 0.0,
+            self.stats.ack_timeouts,
         )
 
     def run_plan(self, plan: ReplayPlan) -> None:
@@ -175,9 +130,9 @@ class Bridge:
         by_path = {session.path: session for session in self.sessions}
         self.wait_for_pipeline()
         self.started_wall = time.time()
-        round_: list[tuple[str, Outgoing]] = []
-
-        def send_round() -> None:
+        for round_ in rounds(interleave(plan, by_path)):
+            if self.node.stop_event.is_set():
+                return
             for cell, out in round_:
                 if isinstance(out.message, TrackerFrame):
                     self._await_cell_ack(cell, out.message.seq - s.inflight)
@@ -186,39 +141,27 @@ class Bridge:
                     publisher = frames[cell]
                     publisher.put_raw(out.payload) if out.payload is not None else publisher.put(out.message)
                     last_frame[cell] = out.message.seq
-                    self.published += 1
+                    self.stats.frame_sent(None, FRAME_PERIOD_S)
                 else:
                     trials[cell].put(out.message)
-            round_.clear()
             self.node.poll(0)
-
-        in_round: set[str] = set()
-        for cell, out in interleave(plan, by_path):
-            if self.node.stop_event.is_set():
-                return
-            if cell in in_round:
-                send_round()
-                in_round.clear()
-            round_.append((cell, out))
-            in_round.add(cell)
-        send_round()
         for cell, seq in last_frame.items():
             self._await_cell_ack(cell, seq)
         elapsed = time.time() - self.started_wall
         log.info(
             "done: %d frames in %.2f s (%.0f frames/s), %d runs, %d ack timeouts",
-            self.published,
+            self.stats.published,
             elapsed,
-            self.published / elapsed if elapsed else 0.0,
+            self.stats.published / elapsed if elapsed else 0.0,
             len(plan.runs),
-            self.ack_timeouts,
+            self.stats.ack_timeouts,
         )
 
     def _await_cell_ack(self, cell: str, frame_seq: int) -> None:
         if frame_seq < 0:
             return
-        if not self._wait(lambda: self.acked_by_cell.get(cell, -1) >= frame_seq, self.settings.ack_timeout_s):
-            self.ack_timeouts += 1
+        if not self._wait(lambda: self.acks.cell_has(cell, frame_seq), self.settings.ack_timeout_s):
+            self.stats.ack_timeouts += 1
             self.node.log.warning(
                 "no robot state for frame %d of %s in %.1f s", frame_seq, cell, self.settings.ack_timeout_s
             )
@@ -227,7 +170,7 @@ class Bridge:
         """Publish each live sample as a frame the moment it arrives (one trial, index 0)."""
         self.started_wall = time.time()
         self.wait_for_pipeline()
-        last_t: float | None = None
+        checks = LiveChecks()
         self.node.log.info("live source %s ready", type(source).__name__)
         for item in source.samples():
             if self.node.stop_event.is_set():
@@ -235,26 +178,24 @@ class Bridge:
             self.node.poll(0)
             if item is None:
                 continue
-            if isinstance(item, ValueError):
-                reason = getattr(item, "reason", "schema")
-                self.node.reject("live", DecodeError(reason if reason in REASONS else "schema", str(item)))
+            sample = checks.check(item)
+            if isinstance(sample, DecodeError):
+                self.node.reject("live", sample)
                 continue
-            if last_t is not None and item.t <= last_t:
-                self.node.reject("live", DecodeError("out_of_order", f"t {item.t} not after {last_t}"))
-                continue
-            last_t = item.t
             seq = self.replay.frame_seq
             self.replay.frame_seq += 1
-            frame = frame_from_sample(item, cell=self.node.cell, seq=seq, session=source.session_id, trial=0)
+            frame = frame_from_sample(
+                sample, cell=self.node.cell, seq=seq, session=source.session_id, trial=0
+            )
             self.frames.put(frame)
-            self.published += 1
+            self.stats.frame_sent(None, FRAME_PERIOD_S)
         source.close()
 
     def _await_ack(self, frame_seq: int) -> None:
         if frame_seq < 0:
             return
-        if not self._wait(lambda: self.acked >= frame_seq, self.settings.ack_timeout_s):
-            self.ack_timeouts += 1
+        if not self._wait(lambda: self.acks.has(frame_seq), self.settings.ack_timeout_s):
+            self.stats.ack_timeouts += 1
             self.node.log.warning(
                 "no robot state for frame %d within %.1f s", frame_seq, self.settings.ack_timeout_s
             )

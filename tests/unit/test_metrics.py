@@ -173,7 +173,7 @@ def test_timeline_has_one_entry_per_change(points: list[int]) -> None:
 
 def test_the_run_summary_means_each_metric_over_the_trials_where_it_is_defined() -> None:
     from schemas.messages import TrialMetrics
-    from services.recorder.__main__ import RunTotals
+    from services.recorder.report import RunTotals
 
     def trial(strategy: str, td: float | None, dr: float) -> TrialMetrics:
         return TrialMetrics(

@@ -1,0 +1,34 @@
+"""The tracker bridge's settings (``config/tracker_bridge.toml``, ``HF_TRACKER_BRIDGE_*``, flags)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+
+from services.runtime.settings import ServiceSettings, settings_config
+
+DOWNSTREAM = ("predictor", "selector", "executor", "recorder")
+
+
+class BridgeSettings(ServiceSettings):
+    model_config = settings_config("tracker_bridge")
+    sessions: list[Path] = Field(default_factory=list, description="Session files (default: all bundled).")
+    pacing: Literal["realtime", "speedup", "acked"] = "realtime"
+    speed: float = Field(default=1.0, gt=0, description="Replay speed factor for 'speedup'.")
+    loop: bool = False
+    inflight: int = Field(default=1, ge=1, description="Frames ahead of the last acknowledged one ('acked').")
+    ack_timeout_s: float = Field(default=2.0, gt=0)
+    wait_for: list[str] = Field(
+        default_factory=lambda: list(DOWNSTREAM),
+        description="Services whose liveliness tokens must be up before replay.",
+    )
+    wait_timeout_s: float = Field(default=60.0, gt=0)
+    exit_when_done: bool = True
+    source: Literal["sessions", "udp"] = Field(
+        default="sessions", description="Recorded sessions or a live tracker."
+    )
+    udp_listen: str = Field(default="127.0.0.1:7460", description="host:port of the live UDP JSON source.")
+    live_session: str = Field(default="live", description="Session id of live frames.")
+    plan: Path | None = Field(default=None, description="A replay plan (JSON): trials side by side.")
