@@ -421,14 +421,19 @@ def timeline_cmd(
 def predict_eval(
     sessions: Annotated[list[Path], typer.Argument(help="Session files: MCAP or tracker CSV.")],
     model: Annotated[list[str] | None, typer.Option("--model", help="Model (repeatable).")] = None,
-    window: Annotated[float, typer.Option(help="Window, s.")] = 2.0,
+    window: Annotated[
+        float | None, typer.Option(help="Window, s (default: the predictor's settings, 2.0 s).")
+    ] = None,
     horizon: Annotated[
         list[float] | None,
-        typer.Option("--horizon", help="Horizon as a fraction of the window (repeatable)."),
+        typer.Option(
+            "--horizon", help="Horizon as a fraction of the window (repeatable; default: the predictor's)."
+        ),
     ] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the results here.")] = None,
 ) -> None:
     """The paper's Table 2: RMSE and MAPE at the horizon on recorded sessions."""
+    from services.evaluation.chain import Chain
     from services.evaluation.predict_eval import as_json, evaluate, load_trials
     from services.predictor.core import DEFAULT_MODEL, MODELS
     from services.provenance import write_json
@@ -437,7 +442,10 @@ def predict_eval(
     unknown = [m for m in models if m not in MODELS]
     if unknown:
         raise typer.BadParameter(f"unknown model(s) {unknown}; known: {', '.join(MODELS)}")
-    results = evaluate(load_trials(sessions), models, window, horizon or [0.15])
+    settings = Chain().predictor  # what the service runs with, unless the flags say otherwise
+    results = evaluate(
+        load_trials(sessions), models, window or settings.window_s, horizon or [settings.horizon_frac]
+    )
     typer.echo("| model | horizon | RMSE (m) | MAPE (%) | n | moving RMSE (m) | moving MAPE (%) |")
     typer.echo("|---|---|---|---|---|---|---|")
     for r in results:
@@ -461,7 +469,7 @@ def intent_eval(
     ] = None,
 ) -> None:
     """How early each method knows where a reach goes: accuracy over the reach, settling, commits."""
-    from schemas.scene import DEFAULT_SCENE, load_scene
+    from services.evaluation.chain import Chain
     from services.evaluation.intent import (
         EXTRA_METHODS,
         METHODS,
@@ -471,9 +479,7 @@ def intent_eval(
         read_points,
         scene_points,
     )
-    from services.predictor.settings import PredictorSettings
     from services.provenance import write_json
-    from services.runtime.settings import parse_settings
 
     methods = method or list(METHODS)
     unknown = [m for m in methods if m not in (*METHODS, *EXTRA_METHODS)]
@@ -481,21 +487,18 @@ def intent_eval(
         raise typer.BadParameter(
             f"unknown method(s) {unknown}; known: {', '.join((*METHODS, *EXTRA_METHODS))}"
         )
-    chosen = read_points(points) if points is not None else scene_points(load_scene(DEFAULT_SCENE))
-    from services.selector.settings import SelectorSettings
-
-    predictor = parse_settings(PredictorSettings, [])
-    selector = parse_settings(SelectorSettings, []).params()  # stg: the selector's commitment
+    chain = Chain()  # the services' settings: the predictor's model, STG's commitment, the scene
+    chosen = read_points(points) if points is not None else scene_points(chain.scene)
     trials = load_intent_trials(sessions, chosen)
     timelines: list[TrialDecisions] = []
     result = evaluate(
         trials,
         chosen,
         methods,
-        model=predictor.model,
-        window_s=predictor.window_s,
-        horizon_s=predictor.window_s * predictor.horizon_frac,
-        goal=selector.goal_params(selector.safety_weight),
+        model=chain.predictor.model,
+        window_s=chain.predictor.window_s,
+        horizon_s=chain.horizon_s,
+        goal=chain.params.goal_params(chain.params.safety_weight),
         timelines=timelines,
     )
     if figures is not None:

@@ -20,8 +20,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from schemas.messages import TrialMetrics
 from services.dataio.sessions import SessionFile, bundled_sessions, load_any_session
+from services.evaluation.chain import ServiceArgs
 from services.evaluation.figures import prediction_figure, trial_figures
-from services.evaluation.inprocess import RunResult, ServiceArgs, evaluate
+from services.evaluation.inprocess import RunResult, evaluate
 from services.evaluation.pipeline import run_pipeline
 from services.evaluation.report import write_report
 from services.evaluation.runs import SETTLE_S, build_plan, service_args

@@ -22,36 +22,21 @@ from typing import Any
 
 from schemas.messages import (
     ExecutorEvent,
-    HandPrediction,
     RobotState,
     TargetDecision,
     TrackerFrame,
     TrialInfo,
     TrialMetrics,
 )
-from schemas.scene import Scene, load_scene
 from services.dataio.sessions import SessionFile, load_session, trial_events
-from services.executor.__main__ import ExecutorSettings, Robot, event_fields, make_robot, state_fields
-from services.predictor.answers import goal_of
+from services.evaluation.chain import Chain, ServiceArgs, lineage_fields
+from services.executor.__main__ import Robot, event_fields, state_fields
 from services.predictor.belief import CellBeliefs
-from services.predictor.core import InputError, Prediction, PredictorCore, WindowSample, make_model
-from services.predictor.settings import PredictorSettings, cell_beliefs
+from services.predictor.core import InputError, Prediction, WindowSample
 from services.recorder.core import TrialBook
-from services.runtime.settings import parse_settings
 from services.selector.commitments import Commitments
-from services.selector.fields import decision_fields
-from services.selector.settings import SelectorSettings
 from services.tracker_bridge.core import Replay
 from services.tracker_bridge.plan import PlanRun, ReplayPlan
-
-
-@dataclass(frozen=True)
-class ServiceArgs:
-    """The command-line flags each service gets, the same for the processes and in-process."""
-
-    predictor: tuple[str, ...] = ()
-    selector: tuple[str, ...] = ()
-    executor: tuple[str, ...] = ()
 
 
 @dataclass
@@ -72,13 +57,13 @@ class _Run:
         run: PlanRun,
         session: SessionFile,
         plan: ReplayPlan,
-        chain: _Chain,
+        chain: Chain,
         beliefs: CellBeliefs | None,
     ) -> None:
         self.run, self.chain, self.beliefs = run, chain, beliefs
         self.messages = Replay(run.cell).run(trial_events(session, run.trial, plan.settle_s))
         self.strategy = chain.selector.strategy_of(run.cell)
-        self.robot: Robot = make_robot(chain.executor, chain.scene, chain.library, run.cell)
+        self.robot: Robot = chain.robot(run.cell)
         self.book: TrialBook | None = None
         self.info: TrialInfo | None = None
         self.frames: list[TrackerFrame] = []
@@ -103,29 +88,14 @@ class _Run:
         """The selector, executor and recorder for one frame and its prediction."""
         assert self.book is not None
         chain = self.chain
-        # the lineage header of what the services would publish (no wall times in one process)
-        lineage: dict[str, Any] = {
-            "cell": frame.cell, "stamp": frame.stamp, "frame_seq": frame.frame_seq, "seq": 0,
-            "frame_wall": 0.0, "recv_wall": 0.0, "pub_wall": 0.0,
-        }  # fmt: skip
+        lineage = lineage_fields(frame)
         self.book.add(frame)
         if isinstance(prediction, InputError):  # the predictor rejects it: no answer, no decision
             return
         self.frames.append(frame)
         self.predictions.append(prediction)
-        prediction_message = (
-            None
-            if prediction is None
-            else HandPrediction.model_construct(
-                **lineage,
-                valid=prediction.valid,
-                mean=prediction.mean,
-                variance=prediction.variance,
-                goal=goal_of(self.beliefs, frame, prediction, chain.horizon_s),
-            )
-        )
-        decided, _ = decision_fields(
-            self.strategy, frame, prediction_message, None, chain.scene, chain.params, self.commitments
+        decided = chain.decide(
+            self.strategy, frame, chain.prediction_message(frame, prediction, self.beliefs), self.commitments
         )
         self.decisions.append((decided["point"], decided["rule"]))
         self.book.add(TargetDecision.model_construct(**lineage, **decided))
@@ -149,28 +119,7 @@ class _Run:
         return RunResult(self.run, self.info, metrics, self.frames, self.predictions, self.decisions)
 
 
-class _Chain:
-    """The cores' settings and shared data, built from the same flags the services get."""
-
-    def __init__(self, args: ServiceArgs) -> None:
-        from services.executor.__main__ import load_library
-
-        self.predictor = parse_settings(PredictorSettings, list(args.predictor))
-        self.selector = parse_settings(SelectorSettings, list(args.selector))
-        self.executor = parse_settings(ExecutorSettings, list(args.executor))
-        self.scene: Scene = load_scene(self.selector.scene)
-        self.params = self.selector.params()
-        self.horizon_s = self.predictor.window_s * self.predictor.horizon_frac
-        self.library = load_library(self.executor)
-        self.interaction = {p.id: p.position for p in self.scene.interaction}
-        self.safe_ids = frozenset(p.id for p in self.scene.safe)
-
-    def predictor_core(self) -> PredictorCore:
-        s = self.predictor
-        return PredictorCore(lambda: make_model(s.model, s.cv_samples), s.window_s, self.horizon_s)
-
-
-_CHAINS: dict[ServiceArgs, _Chain] = {}
+_CHAINS: dict[ServiceArgs, Chain] = {}
 _SESSIONS: dict[Path, SessionFile] = {}
 
 
@@ -178,9 +127,9 @@ def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[Run
     """The plan's runs, ``plan.lanes`` at a time, their frames fitted as one batch per round."""
     chain = _CHAINS.get(args)
     if chain is None:
-        chain = _CHAINS[args] = _Chain(args)
+        chain = _CHAINS[args] = Chain(args)
     predictor = chain.predictor_core()
-    beliefs = cell_beliefs(chain.predictor)  # None unless the predictor's goal_belief is on
+    beliefs = chain.beliefs()  # None unless the predictor's goal_belief is on
     for path in {r.session for r in plan.runs} - set(_SESSIONS):
         _SESSIONS[path] = load_session(path)
     sessions = _SESSIONS

@@ -34,10 +34,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from schemas.messages import TrackerFrame, TrialInfo
 from schemas.scene import Scene
-from services.dataio.importer import read_tracker_csv
-from services.dataio.sessions import load_session
+from services.dataio.trials import load_trial_arrays
 from services.predictor.belief import BeliefParams, GoalBelief, Prediction
 from services.predictor.core import PredictorCore, make_model
 from services.recorder.metrics import ONSET_M
@@ -89,73 +87,15 @@ def read_points(path: Path) -> Points:
     return Points(tuple(r[0] for r in rows), np.array([r[1:] for r in rows], dtype=float))
 
 
-def _optional(rows: Sequence[Sequence[float] | None]) -> Array | None:
-    if all(r is None for r in rows):
-        return None
-    return np.array([r if r is not None else (math.nan,) * 3 for r in rows], dtype=float)
-
-
-Rows = Sequence[Sequence[float] | None]
-
-
-def _trial(
-    name: str,
-    t: list[float],
-    hand: Rows,
-    vel: Rows,
-    head: Rows,
-    gaze: Rows,
-    final: int,
-    start: int | None = None,
-) -> IntentTrial:
-    velocity = _optional(vel)
-    return IntentTrial(
-        name,
-        np.array(t, dtype=float),
-        np.array(hand, dtype=float),
-        velocity if velocity is not None and np.isfinite(velocity).all() else None,
-        _optional(head),
-        _optional(gaze),
-        final,
-        start,
-    )
-
-
 def load_intent_trials(paths: Iterable[Path], points: Points) -> list[IntentTrial]:
-    """Trials of MCAP sessions (final point: ``to_point``) and tracker CSVs (nearest the end)."""
-    trials: list[IntentTrial] = []
-    for path in paths:
-        if path.suffix.lower() == ".csv":
-            records, _report = read_tracker_csv(path)
-            for i, rec in enumerate(records):
-                s = rec.samples
-                final = rec.to_point if rec.to_point in points.ids else points.nearest(s[-1].hand)
-                trials.append(
-                    _trial(
-                        f"{path.name}#{i}",
-                        [x.t for x in s], [x.hand for x in s], [x.hand_velocity for x in s],
-                        [x.head_position for x in s], [x.gaze_direction for x in s], final,
-                    )
-                )  # fmt: skip
-            continue
-        session = load_session(path)
-        infos = {i.trial: i for i in session.trials}
-        by_trial: dict[int, list[TrackerFrame]] = {}
-        for f in session.frames:
-            by_trial.setdefault(f.trial, []).append(f)
-        for index, frames in sorted(by_trial.items()):
-            info: TrialInfo | None = infos.get(index)
-            to_point = info.to_point if info is not None else None
-            final = to_point if to_point in points.ids else points.nearest(frames[-1].hand)
-            trials.append(
-                _trial(
-                    f"{path.stem}#{index}",
-                    [f.stamp for f in frames], [f.hand for f in frames], [f.hand_velocity for f in frames],
-                    [f.head_position if f.gaze_direction is not None else None for f in frames],
-                    [f.gaze_direction for f in frames], final, info.from_point if info is not None else None,
-                )
-            )  # fmt: skip
-    return trials
+    """Trials of MCAP sessions and tracker CSVs; the final point is the trial's ``to_point`` when
+    it is one of ``points``, else the point nearest its last sample."""
+    out: list[IntentTrial] = []
+    for a in load_trial_arrays(paths):
+        final = a.to_point if a.to_point in points.ids else points.nearest(a.hand[-1])
+        name = f"{a.path.name}#{a.index}" if a.path.suffix.lower() == ".csv" else f"{a.path.stem}#{a.index}"
+        out.append(IntentTrial(name, a.t, a.hand, a.velocity, a.head, a.gaze, final, a.from_point))
+    return out
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from schemas.messages import TrialSummary
-from services.evaluation.inprocess import ServiceArgs
+from services.evaluation.chain import ServiceArgs
 from services.evaluation.runs import write_plan
 from services.stack import Stack, free_endpoint
 from services.tracker_bridge.plan import ReplayPlan

@@ -19,8 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.dataio.importer import read_tracker_csv
-from services.dataio.sessions import load_session
+from services.dataio.trials import load_trial_arrays
 from services.predictor.core import PredictorCore, make_model
 
 MAPE_MIN_M = 0.05
@@ -64,36 +63,7 @@ class _Scored:
 
 def load_trials(paths: Iterable[Path]) -> list[Trial]:
     """Trials of MCAP sessions or tracker CSV files (the import format)."""
-    trials: list[Trial] = []
-    for path in paths:
-        if path.suffix.lower() == ".csv":
-            records, _report = read_tracker_csv(path)
-            for i, rec in enumerate(records):
-                v = [s.hand_velocity for s in rec.samples]
-                trials.append(
-                    Trial(
-                        f"{path.name}#{i}",
-                        np.array([s.t for s in rec.samples]),
-                        np.array([s.hand for s in rec.samples]),
-                        np.array(v) if all(x is not None for x in v) else None,
-                    )
-                )
-            continue
-        session = load_session(path)
-        by_trial: dict[int, list] = {}
-        for f in session.frames:
-            by_trial.setdefault(f.trial, []).append(f)
-        for index, frames in sorted(by_trial.items()):
-            v = [f.hand_velocity for f in frames]
-            trials.append(
-                Trial(
-                    f"{path.name}#{index}",
-                    np.array([f.stamp for f in frames]),
-                    np.array([f.hand for f in frames]),
-                    np.array(v) if all(x is not None for x in v) else None,
-                )
-            )
-    return trials
+    return [Trial(f"{a.path.name}#{a.index}", a.t, a.hand, a.velocity) for a in load_trial_arrays(paths)]
 
 
 def _errors(trial: Trial, model: str, window_s: float, horizon_s: float) -> _Scored:

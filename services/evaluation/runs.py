@@ -12,8 +12,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from services.dataio.sessions import SessionFile
-from services.evaluation.inprocess import ServiceArgs
-from services.selector.core import NEEDS_BELIEF, STRATEGIES
+from services.evaluation.chain import ServiceArgs
+from services.selector.core import STRATEGIES
 from services.tracker_bridge.plan import PlanRun, ReplayPlan
 
 ALL_STRATEGIES = tuple(STRATEGIES)  # STA–STF (the paper's), STV, STG and STGS (beyond it)
@@ -57,9 +57,9 @@ def service_args(
     extra = overrides or {}
     strategy_cells = json.dumps({f"{s.lower()}-*": s for s in strategies})
     mode_cells = json.dumps({f"*-{m}-*": m for m in modes})
-    belief = ("--goal-belief",) if set(strategies) & NEEDS_BELIEF else ()
-    return ServiceArgs(
-        predictor=(*belief, *extra.get("predictor", [])),
+    return ServiceArgs.for_strategies(
+        set(strategies),
+        predictor=tuple(extra.get("predictor", [])),
         selector=("--deadline-ms", "0", "--cell-strategies", strategy_cells, *extra.get("selector", [])),
         executor=("--clock", "frames", "--cell-modes", mode_cells, *extra.get("executor", [])),
     )

@@ -1,8 +1,9 @@
 """``hapticflow timeline``: when each strategy changes its decision along one recorded trial.
 
-The trial's frames go through the predictor core (the service's default model, window 2.0 s,
-horizon 15 %) and the selector core in one process, exactly as the services chain them with no
-frame dropped. Every change of decided point is listed with its time since the trial's first frame
+The trial's frames go through the predictor and selector cores as the services' settings describe
+them (``chain.Chain``: ``config/*.toml``, then the flags given; the goal belief on for STG and STGS),
+in one process, exactly as the services chain them with no frame dropped. Every change of decided
+point is listed with its time since the trial's first frame
 (the paper's §VI-A.2 times count from its own recording start, so compare intervals, not offsets).
 """
 
@@ -12,10 +13,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from schemas.scene import DEFAULT_SCENE, load_scene
 from services.dataio.sessions import load_session
-from services.predictor.core import DEFAULT_MODEL, PredictorCore, make_model
-from services.selector.core import Inputs, Params, get_strategy
+from services.evaluation.chain import Chain, ServiceArgs
+from services.selector.commitments import Commitments
 
 
 @dataclass(frozen=True)
@@ -28,47 +28,32 @@ class Change:
 
 
 def timeline(
-    session: Path,
-    trial: int,
-    strategies: list[str],
-    scene_path: Path = DEFAULT_SCENE,
-    window_s: float = 2.0,
-    horizon_frac: float = 0.15,
+    session: Path, trial: int, strategies: list[str], args: ServiceArgs | None = None
 ) -> dict[str, Any]:
-    scene = load_scene(scene_path)
+    chain = Chain(ServiceArgs.for_strategies(set(strategies), **vars(args or ServiceArgs())))
     loaded = load_session(session)
     info = next((t for t in loaded.trials if t.trial == trial), None)
     if info is None:
         raise ValueError(f"{session} has no trial {trial} (trials {[t.trial for t in loaded.trials]})")
     frames = [f for f in loaded.frames if f.trial == trial]
-    core = PredictorCore(lambda: make_model(DEFAULT_MODEL), window_s, window_s * horizon_frac)
+    core = chain.predictor_core()
     predictions = [core.step(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for f in frames]
     out: dict[str, Any] = {
         "session": str(session),
         "trial": trial,
         "from_point": info.from_point,
         "to_point": info.to_point,
-        "model": DEFAULT_MODEL,
+        "model": chain.predictor.model,
         "duration_s": frames[-1].stamp - frames[0].stamp,
         "strategies": {},
     }
     for name in strategies:
-        decide = get_strategy(name)
+        beliefs, commitments = chain.beliefs(), Commitments()
         changes: list[Change] = []
         for k, (f, p) in enumerate(zip(frames, predictions, strict=True)):
-            d = decide(
-                Inputs(
-                    f.hand,
-                    p.mean if p.valid else None,
-                    p.variance if p.valid else None,
-                    f.head_position,
-                    f.gaze_direction,
-                ),
-                scene,
-                Params(),
-            )
-            if not changes or changes[-1].point != d.point:
-                changes.append(Change(f.stamp - frames[0].stamp, k, d.point, d.kind, d.rule))
+            d = chain.decide(name, f, chain.prediction_message(f, p, beliefs), commitments)
+            if not changes or changes[-1].point != d["point"]:
+                changes.append(Change(f.stamp - frames[0].stamp, k, d["point"], d["kind"], d["rule"]))
         out["strategies"][name] = [asdict(c) for c in changes]
     return out
 
