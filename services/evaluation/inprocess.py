@@ -14,11 +14,10 @@ Runs are spread over worker processes; each worker chains the cores of its runs 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from schemas.messages import (
     ExecutorEvent,
@@ -195,7 +194,3 @@ def evaluate(
                     progress(len(part))
     order = {r.cell: i for i, r in enumerate(plan.runs)}
     return sorted(results, key=lambda r: order[r.run.cell])
-
-
-def metrics_by_cell(results: Sequence[RunResult]) -> dict[str, dict[str, Any]]:
-    return {r.run.cell: (r.metrics.model_dump() if r.metrics else {}) for r in results}

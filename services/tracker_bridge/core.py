@@ -9,12 +9,11 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Protocol
 
 from schemas.messages import TrackerFrame, TrialInfo
 from services.dataio.samples import SessionEvent, TrackerSample
 
-Pacing = Literal["realtime", "speedup", "acked"]
 LOOP_GAP_S = 1.0  # session time between the end of one replayed session and the next
 
 
