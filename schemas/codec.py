@@ -1,7 +1,7 @@
 """The one msgpack codec: ``encode`` a model, ``decode`` bytes into a validated model.
 
 Every adapter uses this pair and no core ever does. ``decode`` raises ``DecodeError`` whose
-``reason`` is one of ``REASONS`` and whose message names the offending value (a preview of it,
+``reason`` is a ``Rejection`` and whose message names the offending value (a preview of it,
 never all of it: an error is logged and kept in status replies).
 """
 
@@ -11,27 +11,39 @@ import itertools
 import math
 import threading
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from enum import StrEnum
+from typing import Any, Final, Protocol, TypeVar
 
 import msgpack
 from pydantic import BaseModel, ValidationError
 
 ENCODING_PREFIX = "application/msgpack"
-REASONS = (
-    "undecodable",  # not msgpack at all, or truncated
-    "not_a_map",  # msgpack, but not a map of fields
-    "non_finite",  # a NaN or an infinity anywhere in the payload
-    "schema",  # a map that violates the model (missing, extra, mistyped or over-long fields)
-    "too_large",  # over the model's MAX_BYTES, a container or string over its cap, or nested too deep
-    "wrong_cell",  # a valid message for another cell than the one served
-    "duplicate_seq",  # the same seq again from the same publisher
-    "out_of_order",  # a seq lower than one already seen
-    "unknown_key",  # a key expression that carries no known model
-    "seq_jump",  # a seq implausibly far ahead of its publisher's line (services/runtime/seq.py)
-    "other_publisher",  # ahead of a live stream's seq, from another publisher than its owner
-    "cell_limit",  # a new cell while a service serving * holds max_cells, none idle
-    "handler_error",  # a valid message the service's core failed on (a bug: logged with its traceback)
-)
+
+
+class Rejection(StrEnum):
+    """Why an incoming payload or message was dropped: the one set of reasons every service counts
+    (``ServiceStatus.rejected``, a trial's ``TrialSummary.rejected``) and logs. A member is its
+    string: ``Rejection.SCHEMA == "schema"``, and status replies and logs carry the same text."""
+
+    UNDECODABLE = "undecodable"  # not msgpack at all, or truncated
+    NOT_A_MAP = "not_a_map"  # msgpack, but not a map of fields
+    NON_FINITE = "non_finite"  # a NaN or an infinity anywhere in the payload
+    SCHEMA = "schema"  # a map that violates the model (missing, extra, mistyped or over-long fields)
+    # over the model's MAX_BYTES, a container or string over its cap, or nested too deep
+    TOO_LARGE = "too_large"
+    WRONG_CELL = "wrong_cell"  # a valid message for another cell than the one served
+    DUPLICATE_SEQ = "duplicate_seq"  # the same seq again from the same publisher
+    OUT_OF_ORDER = "out_of_order"  # a seq lower than one already seen (or a stamp going back in time)
+    UNKNOWN_KEY = "unknown_key"  # a key expression that carries no known model
+    SEQ_JUMP = "seq_jump"  # a seq implausibly far ahead of its publisher's line (services/runtime/seq.py)
+    OTHER_PUBLISHER = "other_publisher"  # ahead of a live stream's seq, from another than its owner
+    CELL_LIMIT = "cell_limit"  # a new cell while a service serving * holds max_cells, none idle
+    # a valid message the service's core failed on (a bug: logged with its traceback)
+    HANDLER_ERROR = "handler_error"
+    UNKNOWN_POINT = "unknown_point"  # a target naming a point the scene does not have
+
+
+REASONS: Final[tuple[Rejection, ...]] = tuple(Rejection)  # every reason, in the order above
 MAX_DETAIL = 1024  # characters of a DecodeError's detail; the rest is cut ("…")
 
 M = TypeVar("M", bound=BaseModel)
@@ -43,20 +55,30 @@ def clip(text: str, limit: int) -> str:
 
 
 class DecodeError(ValueError):
-    """A payload that cannot become a message; ``reason`` is one of ``REASONS``, ``detail`` at
-    most ``MAX_DETAIL`` characters."""
+    """A payload that cannot become a message, or a message a service drops: ``reason`` is a
+    ``Rejection``, ``detail`` at most ``MAX_DETAIL`` characters.
 
-    def __init__(self, reason: str, detail: str) -> None:
-        assert reason in REASONS, reason
+    ``reason`` may still be given as its string (``"out_of_order"``); one that names no
+    ``Rejection`` is a ``ValueError`` here, where it is made, not a new counter in a status."""
+
+    def __init__(self, reason: Rejection | str, detail: str) -> None:
+        rejection = Rejection(reason)  # ValueError: "'…' is not a valid Rejection"
         detail = clip(detail, MAX_DETAIL)
-        super().__init__(f"{reason}: {detail}")
-        self.reason = reason
+        super().__init__(f"{rejection}: {detail}")
+        self.reason: Rejection = rejection
         self.detail = detail
 
 
-def encoding_for(model: type[BaseModel]) -> str:
+class Versioned(Protocol):
+    """A model that names its schema and version: every model of a payload on ``hri/**``."""
+
+    @classmethod
+    def schema_id(cls) -> str: ...
+
+
+def encoding_for(model: type[Versioned]) -> str:
     """Zenoh encoding string, e.g. ``application/msgpack;HandPrediction/2``."""
-    return f"{ENCODING_PREFIX};{model.schema_id()}"  # type: ignore[attr-defined]
+    return f"{ENCODING_PREFIX};{model.schema_id()}"
 
 
 class _Packers(threading.local):
@@ -163,7 +185,9 @@ def check_size(size: int, model: type[BaseModel]) -> None:
     """``too_large`` before any byte is read: a hostile payload costs a length comparison."""
     limit = max_bytes(model)
     if size > limit:
-        raise DecodeError("too_large", f"payload of {size} bytes for {model.__name__} (at most {limit})")
+        raise DecodeError(
+            Rejection.TOO_LARGE, f"payload of {size} bytes for {model.__name__} (at most {limit})"
+        )
 
 
 DEFAULT_LIMITS = Limits()
@@ -177,15 +201,23 @@ def unpack(payload: bytes, caps: Limits = DEFAULT_LIMITS) -> dict[str, Any]:
     try:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, **caps.unpack_options())
     except msgpack.StackError:
-        raise DecodeError("too_large", f"nested deeper than msgpack's stack: {_preview(payload)}") from None
+        raise DecodeError(
+            Rejection.TOO_LARGE, f"nested deeper than msgpack's stack: {_preview(payload)}"
+        ) from None
     except ValueError as exc:
         if "exceeds max_" in str(exc):  # msgpack's own limits (map, array, str, bin, ext lengths)
-            raise DecodeError("too_large", f"{exc} in payload {_preview(payload)}") from None
-        raise DecodeError("undecodable", f"{type(exc).__name__} on payload {_preview(payload)}") from None
+            raise DecodeError(Rejection.TOO_LARGE, f"{exc} in payload {_preview(payload)}") from None
+        raise DecodeError(
+            Rejection.UNDECODABLE, f"{type(exc).__name__} on payload {_preview(payload)}"
+        ) from None
     except Exception as exc:  # msgpack raises several unrelated types
-        raise DecodeError("undecodable", f"{type(exc).__name__} on payload {_preview(payload)}") from None
+        raise DecodeError(
+            Rejection.UNDECODABLE, f"{type(exc).__name__} on payload {_preview(payload)}"
+        ) from None
     if not isinstance(obj, dict):
-        raise DecodeError("not_a_map", f"payload is a msgpack {type(obj).__name__}: {_preview(payload)}")
+        raise DecodeError(
+            Rejection.NOT_A_MAP, f"payload is a msgpack {type(obj).__name__}: {_preview(payload)}"
+        )
     return obj
 
 
@@ -211,12 +243,12 @@ def decode(payload: bytes, model: type[M]) -> M:
         non_finite = next((e for e in errors if e["type"] == "finite_number"), None)
         if non_finite is not None:
             where = _path(non_finite["loc"])
-            raise DecodeError("non_finite", f"field {where} = {non_finite['input']!r}") from None
+            raise DecodeError(Rejection.NON_FINITE, f"field {where} = {non_finite['input']!r}") from None
         first = errors[0]
         where = _path(first["loc"])
         got = preview(first.get("input"))
         detail = f"{model.__name__}.{where}: {first['msg']} (got {got}; {exc.error_count()} error(s))"
-        raise DecodeError("schema", detail) from None
+        raise DecodeError(Rejection.SCHEMA, detail) from None
 
 
 def encode_attachment(pub_wall: float) -> bytes:

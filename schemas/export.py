@@ -15,7 +15,7 @@ def export_json_schemas(out_dir: Path | str) -> list[Path]:
     written = []
     for model in (*STREAM_MODELS, *REPLY_MODELS):
         schema = model.model_json_schema()
-        schema["$id"] = f"hapticflow:{model.schema_id()}"  # type: ignore[attr-defined]
+        schema["$id"] = f"hapticflow:{model.schema_id()}"
         path = out / f"{model.__name__}.schema.json"
         path.write_text(json.dumps(schema, indent=2, sort_keys=True) + "\n")
         written.append(path)

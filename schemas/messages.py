@@ -359,4 +359,5 @@ STREAM_MODELS: tuple[type[Message], ...] = (
     ExecutorEvent,
     TrialSummary,
 )
-REPLY_MODELS: tuple[type[BaseModel], ...] = (ServiceStatus, ServiceConfig)
+Reply = ServiceStatus | ServiceConfig  # a queryable's answer
+REPLY_MODELS: tuple[type[Reply], ...] = (ServiceStatus, ServiceConfig)

@@ -6,7 +6,6 @@ tracker frames → predictor → selector → executor → recorder without Zeno
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 from schemas.messages import HandPrediction, TrackerFrame
 from schemas.scene import Scene, load_scene
@@ -16,10 +15,11 @@ from services.predictor.answers import goal_of
 from services.predictor.belief import CellBeliefs
 from services.predictor.core import Prediction, PredictorCore, make_model
 from services.predictor.settings import PredictorSettings, cell_beliefs
+from services.runtime.lineage import Lineage
 from services.runtime.settings import parse_settings
 from services.selector.commitments import Commitments
 from services.selector.core import NEEDS_BELIEF
-from services.selector.fields import decision_fields
+from services.selector.fields import DecisionFields, decision_fields
 from services.selector.settings import SelectorSettings
 
 
@@ -39,7 +39,7 @@ class ServiceArgs:
         return cls(belief + args.predictor, args.selector, args.executor)
 
 
-def lineage_fields(frame: TrackerFrame) -> dict[str, Any]:
+def lineage_fields(frame: TrackerFrame) -> Lineage:
     """The lineage header of what the services would publish (no wall times in one process)."""
     return {
         "cell": frame.cell, "stamp": frame.stamp, "frame_seq": frame.frame_seq, "seq": 0,
@@ -102,7 +102,7 @@ class Chain:
 
     def decide(
         self, strategy: str, frame: TrackerFrame, prediction: HandPrediction | None, commitments: Commitments
-    ) -> dict[str, Any]:
+    ) -> DecisionFields:
         """The selector's ``TargetDecision`` fields for ``frame`` (no deadline in one process)."""
         fields, _ = decision_fields(strategy, frame, prediction, None, self.scene, self.params, commitments)
         return fields

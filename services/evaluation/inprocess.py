@@ -22,7 +22,6 @@ from pathlib import Path
 from schemas.messages import (
     ExecutorEvent,
     RobotState,
-    TargetDecision,
     TrackerFrame,
     TrialInfo,
     TrialMetrics,
@@ -96,10 +95,10 @@ class _Run:
         decided = chain.decide(
             self.strategy, frame, chain.prediction_message(frame, prediction, self.beliefs), self.commitments
         )
-        self.decisions.append((decided["point"], decided["rule"]))
-        self.book.add(TargetDecision.model_construct(**lineage, **decided))
+        self.decisions.append((decided.point, decided.rule))
+        self.book.add(decided.unchecked(lineage))
         try:
-            snap = self.robot.step(frame.stamp, decided["point"])
+            snap = self.robot.step(frame.stamp, decided.point)
         except ValueError:
             return  # the service rejects it as out of order and publishes nothing
         for event in snap.events:

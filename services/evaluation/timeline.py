@@ -52,8 +52,8 @@ def timeline(
         changes: list[Change] = []
         for k, (f, p) in enumerate(zip(frames, predictions, strict=True)):
             d = chain.decide(name, f, chain.prediction_message(f, p, beliefs), commitments)
-            if not changes or changes[-1].point != d["point"]:
-                changes.append(Change(f.stamp - frames[0].stamp, k, d["point"], d["kind"], d["rule"]))
+            if not changes or changes[-1].point != d.point:
+                changes.append(Change(f.stamp - frames[0].stamp, k, d.point, d.kind, d.rule))
         out["strategies"][name] = [asdict(c) for c in changes]
     return out
 

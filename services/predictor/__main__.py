@@ -12,13 +12,12 @@ import sys
 from collections.abc import Callable, Sequence
 
 from schemas import keys
-from schemas.codec import DecodeError
-from schemas.messages import HandPrediction, TrackerFrame
+from schemas.codec import DecodeError, Rejection
+from schemas.messages import TrackerFrame
 from services.predictor.answers import answer_batch
 from services.predictor.settings import PredictorSettings, cell_beliefs, warm_up
 from services.runtime import Node, Received
-from services.runtime.lineage import lineage
-from services.runtime.service import serve
+from services.runtime.service import answer_with, serve
 
 
 def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
@@ -58,10 +57,11 @@ def build(node: Node, settings: PredictorSettings) -> Callable[[], None] | None:
         answers = answer_batch(core, beliefs, [f for f, _ in batch], settings.window_s, settings.horizon_s)
         for (frame, received), a in zip(batch, answers, strict=True):
             if a.fields is None:
-                node.reject(received.key, DecodeError("out_of_order", str(a.error)))
+                node.reject(received.key, DecodeError(Rejection.OUT_OF_ORDER, str(a.error)))
                 continue
-            pub = node.cell_publisher(keys.PREDICTOR_HAND, frame.cell)  # forgotten with an idle cell
-            pub.put(HandPrediction(**lineage(frame, received, pub.next_seq()), **a.fields))
+            answer_with(
+                node, keys.PREDICTOR_HAND, frame, received, a.fields.message
+            )  # its publisher: per cell
 
     node.subscribe(keys.TRACKER_FRAME, on_frame)
     node.on_cell_expired(forget)

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
-from schemas.messages import GoalBelief, TrackerFrame
+from schemas.messages import GoalBelief, HandPrediction, TrackerFrame, Vec3
 from services.predictor.belief import CellBeliefs, TrackFrame
 from services.predictor.belief import Prediction as BeliefInput
 from services.predictor.core import InputError, Prediction, PredictorCore, WindowSample
+from services.runtime.lineage import Lineage
 
 
 def goals_of(
@@ -43,21 +43,22 @@ def goal_of(
     return goals_of(beliefs, [(frame, p)], horizon_s)[0]
 
 
-def prediction_fields(
-    model: str, p: Prediction, window_s: float, horizon_s: float, goal: GoalBelief | None
-) -> dict[str, Any]:
-    """A ``HandPrediction``'s fields but its lineage (``runtime.lineage`` adds those)."""
-    return {
-        "model": model,
-        "valid": p.valid,
-        "mean": p.mean,
-        "variance": p.variance,
-        "window_s": window_s,
-        "horizon_s": horizon_s,
-        "fit_ms": p.fit_ms,
-        "hyperparameters": p.hyperparameters,
-        "goal": goal,
-    }
+@dataclass(frozen=True)
+class PredictionFields:
+    """A ``HandPrediction`` but its lineage header."""
+
+    model: str
+    valid: bool
+    mean: Vec3
+    variance: Vec3
+    window_s: float
+    horizon_s: float
+    fit_ms: float
+    hyperparameters: dict[str, float]
+    goal: GoalBelief | None
+
+    def message(self, header: Lineage) -> HandPrediction:
+        return HandPrediction(**header, **self.__dict__)
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,7 @@ class Answer:
     """A frame's prediction fields, or why it has none."""
 
     frame: TrackerFrame
-    fields: dict[str, Any] | None
+    fields: PredictionFields | None
     error: InputError | None
 
 
@@ -81,9 +82,14 @@ def answer_batch(
     predicted = core.step_batch(samples)
     answered = [(f, p) for f, p in zip(frames, predicted, strict=True) if not isinstance(p, InputError)]
     goals = iter(goals_of(beliefs, answered, horizon_s))
-    return [
-        Answer(f, None, p)
-        if isinstance(p, InputError)
-        else Answer(f, prediction_fields(core.model_name, p, window_s, horizon_s, next(goals)), None)
-        for f, p in zip(frames, predicted, strict=True)
-    ]
+    answers: list[Answer] = []
+    for f, p in zip(frames, predicted, strict=True):
+        if isinstance(p, InputError):
+            answers.append(Answer(f, None, p))
+            continue
+        fields = PredictionFields(
+            core.model_name, p.valid, p.mean, p.variance, window_s, horizon_s, p.fit_ms, p.hyperparameters,
+            next(goals),
+        )  # fmt: skip
+        answers.append(Answer(f, fields, None))
+    return answers

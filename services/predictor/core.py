@@ -35,13 +35,14 @@ from typing import Final, Protocol
 
 import numpy as np
 
+from schemas.codec import Rejection
 from schemas.messages import Vec3
 
 
 class InputError(ValueError):
     """An input the core refuses; ``reason`` is counted by the adapter."""
 
-    def __init__(self, reason: str, detail: str) -> None:
+    def __init__(self, reason: Rejection, detail: str) -> None:
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
 
@@ -268,7 +269,9 @@ class PredictorCore:
         if track is None or track.key != key:
             track = self._tracks[s.cell] = _Track(key, self._model_for(s.cell))
         elif s.t <= track.t[-1]:
-            raise InputError("out_of_order", f"stamp {s.t} not after {track.t[-1]} in cell {s.cell!r}")
+            raise InputError(
+                Rejection.OUT_OF_ORDER, f"stamp {s.t} not after {track.t[-1]} in cell {s.cell!r}"
+            )
         else:
             self._check_faults(track, s)
         track.append(s.t, s.hand, s.velocity)

@@ -19,6 +19,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
+from schemas.codec import Rejection
 from schemas.messages import (
     ExecutorEvent,
     Message,
@@ -199,7 +200,7 @@ class RecorderCore:
             self.trials_expired += 1
         return book is not None
 
-    def on_rejected(self, cell: str, reason: str) -> None:
+    def on_rejected(self, cell: str, reason: Rejection) -> None:
         book = self.open.get(cell)
         if book is not None:
             book.rejected[reason] += 1

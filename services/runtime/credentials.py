@@ -20,7 +20,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from services.stack import REPO
+from services.stack import REPO as REPO  # re-exported: the checkout whose files are refused
 
 IGNORED = REPO / "run"  # the one folder of the checkout git ignores for secrets (.gitignore)
 DEV_SWITCH = "HF_DEV_CREDENTIALS"

@@ -2,14 +2,17 @@
 
 Samples arrive on Zenoh's threads and are queued; ``poll``/``run`` decode and dispatch them on
 the service's own thread, so a core never sees two messages at once and never sees bytes.
-Bad input is dropped, counted per reason and per key, and logged once per burst.
+Bad input is dropped, counted per reason (a ``Rejection``, ``schemas/codec.py``) and per key, and
+logged once per burst. Streams are typed by their model (``Stream[M]``, ``schemas/keys.py``): a
+subscription's handler takes ``M``, a publisher of the stream puts ``M``.
 
 Every put carries Zenoh source info (the publisher's entity global id), which Zenoh does not send
-unless asked: subscribers check ``seq`` per key and publisher with ``SeqGuard`` (``seq.py``), and a
-restart is a new publisher taking a key over, not a seq of 0. A service serving ``*`` holds at
-most ``max_cells`` cells (``CellMap``, ``cells.py``): a message for one more is rejected
-(``cell_limit``); a cell idle for ``idle_cell_s`` is forgotten and the callbacks registered with
-``on_cell_expired`` free what the service kept for it.
+unless asked: subscribers judge each decoded message's cell and ``seq`` (``admission.py``: per key
+and publisher with ``SeqGuard``, ``seq.py``), and a restart is a new publisher taking a key over,
+not a seq of 0. A service serving ``*`` holds at most ``max_cells`` cells (``CellMap``,
+``cells.py``): a message for one more is rejected (``cell_limit``); a cell idle for
+``idle_cell_s`` is forgotten and the callbacks registered with ``on_cell_expired`` free what the
+service kept for it.
 """
 
 from __future__ import annotations
@@ -22,16 +25,15 @@ import time
 from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import StrEnum
-from typing import Any, Generic, NoReturn, TypeVar
+from typing import Any, Generic, NoReturn, Protocol, TypeVar
 
 import zenoh
-from pydantic import BaseModel
 
 from schemas import keys
 from schemas.codec import (
     MAX_ATTACHMENT_BYTES,
     DecodeError,
+    Rejection,
     check_size,
     decode,
     decode_attachment,
@@ -40,9 +42,10 @@ from schemas.codec import (
     encoding_for,
 )
 from schemas.keys import Stream
-from schemas.messages import Message, ServiceConfig, ServiceStatus
+from schemas.messages import Message, Reply, ServiceConfig, ServiceStatus
+from services.runtime.admission import Rejected, judge_cell, judge_seq
 from services.runtime.cells import CellMap
-from services.runtime.seq import MAX_SEQ_JUMP, PublisherId, SeqGuard, SeqResult, Verdict
+from services.runtime.seq import PublisherId, SeqGuard
 from services.runtime.session import open_session
 from services.runtime.settings import ServiceSettings
 
@@ -53,12 +56,10 @@ OTHER_KEYS = "<other keys>"
 SWEEP_S = 1.0  # idle cells and seq lines are looked for at most this often
 
 
-class RuntimeReason(StrEnum):
-    """The rejections of ``REASONS`` (``schemas/codec.py``) the runtime decides, not the codec."""
+class _Declared(Protocol):
+    """A Zenoh entity the node declared (subscriber, queryable, token): undeclared on close."""
 
-    SEQ_JUMP = "seq_jump"  # a seq implausibly far ahead of its line (seq.MAX_SEQ_JUMP)
-    OTHER_PUBLISHER = "other_publisher"  # ahead of a live stream's seq, from another publisher
-    CELL_LIMIT = "cell_limit"  # a new cell while max_cells are held, none idle
+    def undeclare(self) -> object: ...
 
 
 def publisher_id(sample: zenoh.Sample) -> PublisherId:
@@ -68,18 +69,6 @@ def publisher_id(sample: zenoh.Sample) -> PublisherId:
         return None
     source = info.source_id
     return f"{source.zid}/{source.eid}"
-
-
-def seq_rejection(result: SeqResult, seq: int, key: str, publisher: PublisherId) -> DecodeError:
-    detail = f"seq {seq} after {result.against} on {key}"
-    if result.verdict is Verdict.JUMP:
-        return DecodeError(RuntimeReason.SEQ_JUMP, f"{detail} (more than {MAX_SEQ_JUMP} ahead)")
-    if result.verdict is Verdict.OTHER_PUBLISHER:
-        return DecodeError(
-            RuntimeReason.OTHER_PUBLISHER, f"{detail} from {publisher}, while another publishes it"
-        )
-    reason = "duplicate_seq" if result.verdict is Verdict.DUPLICATE else "out_of_order"
-    return DecodeError(reason, detail)
 
 
 @dataclass(frozen=True)
@@ -99,7 +88,7 @@ class Received:
 
 @dataclass
 class _Subscription(Generic[M]):
-    stream: Stream | None  # None: any stream, the model named by each sample's key
+    stream: Stream[M] | None  # None: any stream, the model named by each sample's key
     handler: Callable[[M, Received], None]
     check_seq: bool
     served_cell: str
@@ -110,7 +99,8 @@ def _nothing() -> None:
 
 
 class Publisher(Generic[M]):
-    """Publishes ``M`` on one stream of one cell: encodes, stamps the attachment, counts.
+    """Publishes ``M`` on one stream of one cell: encodes, stamps the attachment, counts
+    (``Node.publisher(keys.TRACKER_FRAME)`` is a ``Publisher[TrackerFrame]``).
 
     Every put carries Zenoh source info (Zenoh sends none unless given): the publisher's entity
     global id, new for every publisher and process, is how a subscriber tells a restarted
@@ -124,9 +114,9 @@ class Publisher(Generic[M]):
     (the same key every time, which leaves nothing either).
     """
 
-    def __init__(self, node: Node, stream: Stream, cell: str, *, declare: bool = True) -> None:
+    def __init__(self, node: Node, stream: Stream[M], cell: str, *, declare: bool = True) -> None:
         self._node = node
-        self.stream = stream
+        self.stream: Stream[M] = stream
         self.key = stream.key(cell)
         self._encoding = zenoh.Encoding(encoding_for(stream.model))
         self._declared: zenoh.Publisher | None = None
@@ -159,6 +149,7 @@ class Publisher(Generic[M]):
         return self._declared
 
     def put(self, message: M) -> None:
+        """Publish ``message``, a message of this publisher's stream's model."""
         self.put_raw(encode(message))
 
     def put_raw(self, payload: bytes) -> None:
@@ -196,6 +187,7 @@ class Node:
         self.stop_event = threading.Event()
         self.messages_in: Counter[str] = Counter()
         self.messages_out: Counter[str] = Counter()
+        # by Rejection, each its own string: rejected["schema"] is rejected[Rejection.SCHEMA]
         self.rejected: Counter[str] = Counter()
         self.rejected_by_key: defaultdict[str, Counter[str]] = defaultdict(Counter)
         self.last_rejection: str | None = None
@@ -213,8 +205,8 @@ class Node:
         self._cell_publishers: dict[str, dict[str, Publisher[Any]]] = {}  # cell → stream suffix → it
         self.cells_refused = 0  # messages refused for a cell beyond max_cells
         self._next_sweep = 0.0
-        self._bursts: dict[tuple[str, str], list[float]] = {}
-        self._declared: list[Any] = []
+        self._bursts: dict[tuple[str, Rejection], list[float]] = {}
+        self._declared: list[_Declared] = []
         self.log.info("settings %s", settings.model_dump_json())
         self.session = open_session(settings.zenoh, settings.connect)
         # A wildcard service (cell "*") declares its token and queryables on hri/*/..., which
@@ -226,7 +218,7 @@ class Node:
         self._declared.append(
             self.session.declare_queryable(keys.status_key(status_cell, service), self._reply_status)
         )
-        self._token: Any = None  # declared by announce(), once the subscriptions are in place
+        self._token: zenoh.LivelinessToken | None = None  # declared by announce(), after the subscriptions
 
     def announce(self) -> None:
         """Declare the liveliness token: others may rely on this service from now on.
@@ -239,22 +231,22 @@ class Node:
 
     # -- publishing ---------------------------------------------------------------------------
 
-    def publisher(self, stream: Stream, cell: str | None = None) -> Publisher[Any]:
+    def publisher(self, stream: Stream[M], cell: str | None = None) -> Publisher[M]:
         """A publisher of ``stream`` for ``cell``; serving ``*``, one that declares nothing in
         Zenoh per cell (see ``Publisher``)."""
         return Publisher(self, stream, cell or self.cell, declare=self.cell != "*")
 
-    def cell_publisher(self, stream: Stream, cell: str) -> Publisher[Any]:
+    def cell_publisher(self, stream: Stream[M], cell: str) -> Publisher[M]:
         """The publisher of ``stream`` for ``cell``, made on first use and kept while the cell is
         served: serving ``*``, forgotten with the cell when it goes idle (a cell not held gets a
         publisher that is not kept), so what a service publishes per cell stays bounded too."""
         if self.cell == "*" and cell not in self.cells:
             return self.publisher(stream, cell)
         by_stream = self._cell_publishers.setdefault(cell, {})
-        pub = by_stream.get(stream.suffix)
-        if pub is None:
-            pub = by_stream[stream.suffix] = self.publisher(stream, cell)
-        return pub
+        kept: Publisher[M] | None = by_stream.get(stream.suffix)  # the suffix's: of stream's model
+        if kept is None:
+            kept = by_stream[stream.suffix] = self.publisher(stream, cell)
+        return kept
 
     def count_out(self, suffix: str) -> None:
         self.messages_out[suffix] += 1
@@ -263,13 +255,14 @@ class Node:
 
     def subscribe(
         self,
-        stream: Stream,
+        stream: Stream[M],
         handler: Callable[[M, Received], None],
         *,
         cell: str | None = None,
         check_seq: bool = True,
     ) -> None:
-        """Deliver valid ``stream`` messages to ``handler`` on the service thread."""
+        """Deliver valid ``stream`` messages to ``handler`` on the service thread (a handler of
+        the stream's model: ``subscribe(keys.TRACKER_FRAME, h)`` takes ``h(TrackerFrame, Received)``)."""
         served = cell or self.cell
         sub: _Subscription[M] = _Subscription(stream, handler, check_seq, served)
 
@@ -377,7 +370,7 @@ class Node:
     def _refuse_cell(self, cell: str, key: str) -> NoReturn:
         self.cells_refused += 1
         raise DecodeError(
-            RuntimeReason.CELL_LIMIT,
+            Rejection.CELL_LIMIT,
             f"cell {cell!r} on {key}: {len(self.cells)} cells held (max_cells), none idle"
             f" {self.settings.idle_cell_s:.0f} s",
         )
@@ -399,26 +392,24 @@ class Node:
         try:
             model = sub.stream.model if sub.stream is not None else parsed.model
             if model is None or not issubclass(model, Message):
-                raise DecodeError("unknown_key", f"no stream is published on key {key}")
+                raise DecodeError(Rejection.UNKNOWN_KEY, f"no stream is published on key {key}")
             if sub.served_cell == "*" and not self.cells.has_room(parsed.cell, time.monotonic()):
                 self._refuse_cell(parsed.cell, key)  # before the payload is even decoded
             check_size(len(sample.payload), model)  # before a byte is copied out of Zenoh
             payload = sample.payload.to_bytes()
             message = decode(payload, model)
-            key_cell = parsed.cell
-            if message.cell != key_cell or (sub.served_cell != "*" and message.cell != sub.served_cell):
-                raise DecodeError(
-                    "wrong_cell", f"message for cell {message.cell!r} on {key} (serving {sub.served_cell!r})"
-                )
+            judged = judge_cell(message.cell, key=key, key_cell=parsed.cell, served=sub.served_cell)
+            if isinstance(judged, Rejected):
+                raise judged.error()
             if sub.served_cell == "*":
                 self._admit_cell(message.cell, key)
             publisher = publisher_id(sample)
             restarted = False
             if sub.check_seq:
-                result = self._seq.check(key, publisher, message.seq, recv_wall)
-                if not result.accepted:
-                    raise seq_rejection(result, message.seq, key, publisher)
-                restarted = result.restarted
+                judged = judge_seq(self._seq, key, publisher, message.seq, recv_wall)
+                if isinstance(judged, Rejected):
+                    raise judged.error()
+                restarted = judged.restarted
         except DecodeError as err:
             self.reject(key, err)
             return
@@ -437,7 +428,7 @@ class Node:
             )
         except Exception as exc:  # a core's bug must not stop the service: count it, log it, go on
             self.log.exception("handler failed on %s seq %s", key, message.seq)
-            self.reject(key, DecodeError("handler_error", f"{type(exc).__name__}: {exc}"))
+            self.reject(key, DecodeError(Rejection.HANDLER_ERROR, f"{type(exc).__name__}: {exc}"))
 
     # -- bad input ----------------------------------------------------------------------------
 
@@ -492,7 +483,7 @@ class Node:
             "cell_publishers": len(self._cell_publishers),  # cells with publishers kept
         }
 
-    def _reply(self, query: zenoh.Query, message: BaseModel) -> None:
+    def _reply(self, query: zenoh.Query, message: Reply) -> None:
         query.reply(query.key_expr, encode(message), encoding=zenoh.Encoding(encoding_for(type(message))))
 
     def _reply_status(self, query: zenoh.Query) -> None:

@@ -39,7 +39,10 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Final
 
-STREAM_RATE_HZ: Final = 34.0  # the tracker's rate; every other stream answers its frames one to one
+from schemas.codec import Rejection
+from schemas.timing import FRAME_RATE_HZ
+
+STREAM_RATE_HZ: Final = FRAME_RATE_HZ  # the tracker's; every other stream answers its frames one to one
 MAX_GAP_S: Final = 60.0  # the longest silence a subscriber rides through on one line
 MAX_SEQ_JUMP: Final = round(STREAM_RATE_HZ * MAX_GAP_S)  # 2040 messages ahead of the line at most
 TAKEOVER_S: Final = 0.5  # silence of a key's owner before another publisher may take the key over
@@ -52,11 +55,13 @@ PublisherId = str | None  # "zid/eid" of the publishing entity; None: a publishe
 
 
 class Verdict(StrEnum):
+    """``check``'s verdict: accepted, or the ``Rejection`` it is (``admission.judge_seq``)."""
+
     ACCEPTED = "accepted"
-    DUPLICATE = "duplicate_seq"
-    OUT_OF_ORDER = "out_of_order"
-    JUMP = "seq_jump"
-    OTHER_PUBLISHER = "other_publisher"
+    DUPLICATE = Rejection.DUPLICATE_SEQ.value
+    OUT_OF_ORDER = Rejection.OUT_OF_ORDER.value
+    JUMP = Rejection.SEQ_JUMP.value
+    OTHER_PUBLISHER = Rejection.OTHER_PUBLISHER.value
 
 
 @dataclass(frozen=True)

@@ -4,39 +4,55 @@ from __future__ import annotations
 
 import gc
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 from schemas.keys import Stream
-from schemas.messages import Message
-from services.runtime.lineage import lineage
+from schemas.messages import Derived, Message
+from services.runtime.lineage import Lineage, lineage
 from services.runtime.node import Node, Publisher, Received
 from services.runtime.settings import ServiceSettings, parse_settings
 
 S = TypeVar("S", bound=ServiceSettings)
+D = TypeVar("D", bound=Derived)
+M = TypeVar("M", bound=Message)
 
 
-def answer(node: Node, stream: Stream, source: Message, received: Received, **fields: Any) -> None:
-    """Publish ``stream``'s message for ``source`` (a message of its cell the node took): its
-    lineage header plus ``fields``, from the cell's ``node.cell_publisher``, so a service serving
-    ``*`` keeps a publisher and its seq only while it holds the cell (both go with an idle cell;
-    if the cell comes back, a new publisher counts from 0)."""
+def answer_with(
+    node: Node, stream: Stream[D], source: Message, received: Received, build: Callable[[Lineage], D]
+) -> D:
+    """Publish on ``stream`` the message ``build`` makes for ``source`` (a message of its cell the
+    node took) from its lineage header, and return it: ``build`` is typed by the stream, e.g.
+    ``answer_with(node, keys.EXECUTOR_STATE, target, received, lambda h: RobotState(**h, ...))``
+    (``h`` is a ``Lineage``, so the model's own fields are what the type checker checks).
+
+    From the cell's ``node.cell_publisher``, so a service serving ``*`` keeps a publisher and its
+    seq only while it holds the cell (both go with an idle cell; if the cell comes back, a new
+    publisher counts from 0)."""
     pub = node.cell_publisher(stream, source.cell)
-    pub.put(stream.model(**lineage(source, received, pub.next_seq()), **fields))
+    message = build(lineage(source, received, pub.next_seq()))
+    pub.put(message)
+    return message
 
 
-class CellPublishers:
+def answer(node: Node, stream: Stream[D], source: Message, received: Received, **fields: Any) -> None:
+    """``answer_with`` for ``stream.model(**header, **fields)``: ``fields`` are not type-checked
+    (kept for the services that build them as dicts; new code uses ``answer_with``)."""
+    answer_with(node, stream, source, received, lambda header: stream.model(**header, **fields))
+
+
+class CellPublishers(Generic[M]):
     """One publisher per cell for a stream, declared on first use, for a service that is the source
     of its cells (the tracker bridge replaying a plan: one set per plan, its cells the plan's): they
     are kept as long as this object, whether or not the node holds the cell (a publisher must not
     change under a cell's stream while it runs). A service answering the cells it receives uses
-    ``answer`` (``node.cell_publisher``), which forgets them with an idle cell."""
+    ``answer_with`` (``node.cell_publisher``), which forgets them with an idle cell."""
 
-    def __init__(self, node: Node, stream: Stream) -> None:
+    def __init__(self, node: Node, stream: Stream[M]) -> None:
         self._node = node
         self._stream = stream
-        self._by_cell: dict[str, Publisher[Any]] = {}
+        self._by_cell: dict[str, Publisher[M]] = {}
 
-    def __getitem__(self, cell: str) -> Publisher[Any]:
+    def __getitem__(self, cell: str) -> Publisher[M]:
         pub = self._by_cell.get(cell)
         if pub is None:
             pub = self._by_cell[cell] = self._node.publisher(self._stream, cell)

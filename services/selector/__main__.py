@@ -32,7 +32,7 @@ from schemas import keys
 from schemas.messages import HandPrediction, TrackerFrame
 from schemas.scene import load_scene
 from services.runtime import Node, Received
-from services.runtime.service import answer, serve
+from services.runtime.service import answer_with, serve
 from services.selector.commitments import Commitments
 from services.selector.core import NEEDS_PREDICTION, Fallback
 from services.selector.fields import decision_fields
@@ -94,7 +94,9 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
                 " goal_belief = true publishes it)", frame.cell, strategy(frame.cell),
             )  # fmt: skip
         by_reason.update(r for r in reasons if r in FALLBACKS)
-        answer(node, keys.SELECTOR_TARGET, frame, received, **fields)  # its publisher goes with the cell
+        answer_with(
+            node, keys.SELECTOR_TARGET, frame, received, fields.message
+        )  # publisher: goes with the cell
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
         if strategy(frame.cell) not in NEEDS_PREDICTION:

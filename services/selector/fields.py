@@ -1,15 +1,36 @@
-"""A ``TargetDecision``'s fields from a frame and its prediction: the strategy's decision, STG's
+"""A frame's ``TargetDecision`` from the frame and its prediction: the strategy's decision, STG's
 commitment read and kept, and why it is a fallback. Plain values; the service and the in-process
 evaluation record the same."""
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
 
-from schemas.messages import HandPrediction, TrackerFrame
+from schemas.messages import HandPrediction, PointKind, TargetDecision, TrackerFrame
 from schemas.scene import Scene
+from services.runtime.lineage import Lineage
 from services.selector.commitments import Commitments
-from services.selector.core import NEEDS_BELIEF, NEEDS_PREDICTION, Inputs, Params, decide_frame
+from services.selector.core import NEEDS_BELIEF, NEEDS_PREDICTION, Inputs, Params, Rule, decide_frame
+
+
+@dataclass(frozen=True)
+class DecisionFields:
+    """A ``TargetDecision`` but its lineage header."""
+
+    strategy: str
+    point: int
+    kind: PointKind
+    rule: Rule
+    hand_used: tuple[float, float, float]
+    fallback: bool
+    fallback_reason: str | None
+
+    def message(self, header: Lineage) -> TargetDecision:
+        return TargetDecision(**header, **self.__dict__)
+
+    def unchecked(self, header: Lineage) -> TargetDecision:
+        """The message without validation (the in-process chain: the values are the core's own)."""
+        return TargetDecision.model_construct(**header, **self.__dict__)
 
 
 def decision_fields(
@@ -20,9 +41,9 @@ def decision_fields(
     scene: Scene,
     params: Params,
     commitments: Commitments | None = None,
-) -> tuple[dict[str, Any], tuple[str, ...]]:
-    """The ``TargetDecision`` for ``frame`` and its prediction (None: missing, for ``missing``),
-    as fields (the evaluation's in-process chain records the same), and why it is a fallback.
+) -> tuple[DecisionFields, tuple[str, ...]]:
+    """The ``TargetDecision`` for ``frame`` and its prediction (None: missing, for ``missing``)
+    but its header (the evaluation's in-process chain records the same), and why it is a fallback.
     ``commitments``: STG's per cell, read and updated (None: STG decides uncommitted each frame)."""
     usable = prediction is not None and prediction.valid and strategy in NEEDS_PREDICTION
     trial = (frame.session, frame.trial)
@@ -40,13 +61,8 @@ def decision_fields(
     decision, reasons = decide_frame(strategy, inputs, missing, scene, params)
     if kept is not None:
         kept.record(frame.cell, trial, decision.rule, decision.point)
-    fields = {
-        "strategy": strategy,
-        "point": decision.point,
-        "kind": decision.kind,
-        "rule": decision.rule,
-        "hand_used": decision.hand_used,
-        "fallback": bool(reasons),
-        "fallback_reason": "; ".join(reasons) or None,
-    }
+    fields = DecisionFields(
+        strategy, decision.point, decision.kind, decision.rule, decision.hand_used, bool(reasons),
+        "; ".join(reasons) or None,
+    )  # fmt: skip
     return fields, reasons

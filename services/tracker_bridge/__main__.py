@@ -91,11 +91,14 @@ class Bridge:
                         due = pacer.due_wall(out.due_stamp, time.time())
                         while (remaining := due - time.time()) > 0 and not self.node.stop_event.is_set():
                             self.node.poll(min(remaining, 0.01))
-                    publisher = self.frames if isinstance(out.message, TrackerFrame) else self.trials
-                    if out.payload is not None:
-                        publisher.put_raw(out.payload)
+                    if out.payload is not None:  # the recorded bytes, unchanged
+                        (self.frames if isinstance(out.message, TrackerFrame) else self.trials).put_raw(
+                            out.payload
+                        )
+                    elif isinstance(out.message, TrackerFrame):
+                        self.frames.put(out.message)
                     else:
-                        publisher.put(out.message)
+                        self.trials.put(out.message)
                     if isinstance(out.message, TrackerFrame):
                         lag = time.time() - due if due is not None else None
                         self.stats.frame_sent(lag, FRAME_PERIOD_S / pacer.speed)

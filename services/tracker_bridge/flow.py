@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
-from schemas.codec import REASONS, DecodeError
+from schemas.codec import REASONS, DecodeError, Rejection
 from services.dataio.samples import TrackerSample
 from services.tracker_bridge.core import Outgoing
 
@@ -82,9 +82,9 @@ class LiveChecks:
 
     def check(self, item: TrackerSample | ValueError) -> TrackerSample | DecodeError:
         if isinstance(item, ValueError):
-            reason = getattr(item, "reason", "schema")
-            return DecodeError(reason if reason in REASONS else "schema", str(item))
+            reason = getattr(item, "reason", Rejection.SCHEMA)
+            return DecodeError(reason if reason in REASONS else Rejection.SCHEMA, str(item))
         if self.last_t is not None and item.t <= self.last_t:
-            return DecodeError("out_of_order", f"t {item.t} not after {self.last_t}")
+            return DecodeError(Rejection.OUT_OF_ORDER, f"t {item.t} not after {self.last_t}")
         self.last_t = item.t
         return item

@@ -14,6 +14,7 @@ import socket
 from collections.abc import Iterator
 from typing import Any
 
+from schemas.codec import Rejection
 from services.dataio.samples import TrackerSample
 
 OPTIONAL = {"hand_velocity": 3, "head_position": 3, "head_orientation": 4, "gaze_direction": 3}
@@ -22,20 +23,20 @@ OPTIONAL = {"hand_velocity": 3, "head_position": 3, "head_orientation": 4, "gaze
 class BadSample(ValueError):
     """A datagram that is not a sample; the bridge counts it and goes on."""
 
-    def __init__(self, reason: str, detail: str) -> None:
+    def __init__(self, reason: Rejection, detail: str) -> None:
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
 
 
 def _vector(value: Any, size: int, name: str) -> tuple[float, ...]:
     if not isinstance(value, list | tuple) or len(value) != size:
-        raise BadSample("schema", f"{name} must be {size} numbers, got {value!r}"[:120])
+        raise BadSample(Rejection.SCHEMA, f"{name} must be {size} numbers, got {value!r}"[:120])
     out = []
     for v in value:
         if not isinstance(v, int | float) or isinstance(v, bool):
-            raise BadSample("schema", f"{name} holds {v!r}, not a number")
+            raise BadSample(Rejection.SCHEMA, f"{name} holds {v!r}, not a number")
         if not math.isfinite(v):
-            raise BadSample("non_finite", f"{name} = {value!r}")
+            raise BadSample(Rejection.NON_FINITE, f"{name} = {value!r}")
         out.append(float(v))
     return tuple(out)
 
@@ -44,14 +45,14 @@ def sample_from_datagram(data: bytes) -> TrackerSample:
     try:
         obj = json.loads(data)
     except (UnicodeDecodeError, json.JSONDecodeError):
-        raise BadSample("undecodable", f"not JSON: {data[:32]!r}") from None
+        raise BadSample(Rejection.UNDECODABLE, f"not JSON: {data[:32]!r}") from None
     if not isinstance(obj, dict):
-        raise BadSample("not_a_map", f"JSON {type(obj).__name__}, expected an object")
+        raise BadSample(Rejection.NOT_A_MAP, f"JSON {type(obj).__name__}, expected an object")
     unknown = set(obj) - {"t", "hand", *OPTIONAL}
     if unknown:
-        raise BadSample("schema", f"unknown fields {sorted(unknown)}")
+        raise BadSample(Rejection.SCHEMA, f"unknown fields {sorted(unknown)}")
     if "t" not in obj or "hand" not in obj:
-        raise BadSample("schema", f"missing {sorted({'t', 'hand'} - set(obj))}")
+        raise BadSample(Rejection.SCHEMA, f"missing {sorted({'t', 'hand'} - set(obj))}")
     (t,) = _vector([obj["t"]], 1, "t")
     fields = {
         name: _vector(obj[name], size, name) for name, size in OPTIONAL.items() if obj.get(name) is not None

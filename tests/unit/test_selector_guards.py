@@ -325,7 +325,9 @@ def test_a_refused_prediction_is_decided_as_without_one_and_says_why(
         return
     assert used is None and missing == refusal.reason == Fallback.IMPLAUSIBLE_PREDICTION
     counterpart = STRATEGIES[WITHOUT_PREDICTION[name]](Inputs(f.hand), SCENE, Params())
-    decided = (fields["point"], fields["kind"], fields["rule"])
+    decided = (fields.point, fields.kind, fields.rule)
     assert decided == (counterpart.point, counterpart.kind, counterpart.rule)
-    assert reasons[0] == Fallback.IMPLAUSIBLE_PREDICTION and fields["fallback"]
-    assert fields["fallback_reason"].startswith("implausible_prediction; no prediction: as ")
+    assert reasons[0] == Fallback.IMPLAUSIBLE_PREDICTION and fields.fallback
+    assert fields.fallback_reason is not None and fields.fallback_reason.startswith(
+        "implausible_prediction; no prediction: as "
+    )

@@ -6,13 +6,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from schemas.timing import FRAME_PERIOD_S
 from services.runtime.seq import MAX_SEQ_JUMP, RESYNC_FRAMES, RESYNC_S, TAKEOVER_S, SeqGuard, Verdict
 
 pytestmark = pytest.mark.unit
 
 K = "hri/c/tracker/frame"
 A, B = "zidA/1", "zidB/1"
-FRAME = 1 / 34
+FRAME = FRAME_PERIOD_S
 
 
 def feed(guard: SeqGuard, pub: str | None, seqs: range | list[int], t0: float) -> tuple[list[Verdict], float]:

@@ -85,22 +85,22 @@ def test_one_noisy_frame_keeps_the_commitment_through_the_cell_state() -> None:
     sure, noisy = belief(0.9, 0.05, 0.05), belief(0.35, 0.6, 0.05)  # 2 most probable, under commit_p
     kept = Commitments()
     first, _ = decision_fields("STG", frame(1), prediction(frame(1), sure), None, SCENE, P, kept)
-    assert (first["point"], first["rule"]) == (1, "belief")
+    assert (first.point, first.rule) == (1, "belief")
     assert kept.previous("c", ("s", 0)) == 1
     second, reasons = decision_fields("STG", frame(2), prediction(frame(2), noisy), None, SCENE, P, kept)
-    assert (second["point"], second["rule"], reasons) == (1, "belief", ())
+    assert (second.point, second.rule, reasons) == (1, "belief", ())
     # without the kept commitment the same frame is uncommitted: the hedge
     alone, _ = decision_fields("STG", frame(2), prediction(frame(2), noisy), None, SCENE, P)
-    assert (alone["point"], alone["rule"]) == (11, "safe")
+    assert (alone.point, alone.rule) == (11, "safe")
     # a point passing commit_p takes the commitment over; one falling under release_p lets it go
     third, _ = decision_fields(
         "STG", frame(3), prediction(frame(3), belief(0.05, 0.9, 0.05)), None, SCENE, P, kept
     )
-    assert (third["point"], third["rule"]) == (2, "belief")
+    assert (third.point, third.rule) == (2, "belief")
     fourth, _ = decision_fields(
         "STG", frame(4), prediction(frame(4), belief(0.6, 0.2, 0.2)), None, SCENE, P, kept
     )  # uncommitted: keeps to where the robot goes, point 2 (a detour by a safe point costs more)
-    assert (fourth["point"], fourth["rule"]) == (2, "hold") and kept.previous("c", ("s", 0)) is None
+    assert (fourth.point, fourth.rule) == (2, "hold") and kept.previous("c", ("s", 0)) is None
 
 
 def test_uncommitted_it_holds_the_target_unless_a_safe_point_earns_its_detour() -> None:
@@ -171,7 +171,7 @@ def test_without_a_belief_it_decides_as_stc_and_says_why(name: str) -> None:
     f = frame(1, hand=hand)
     p = prediction(f, belief(0.05, 0.9, 0.05)).model_copy(update={"valid": False})
     fields, reasons = decision_fields(name, f, p, None, SCENE, P, Commitments())
-    assert (fields["point"], fields["fallback"]) == (stc.point, True)
+    assert (fields.point, fields.fallback) == (stc.point, True)
     assert reasons == (Fallback.PREDICTION_NOT_VALID, "no prediction: as STC")
 
 
@@ -188,7 +188,7 @@ def test_the_cell_state_begins_anew_with_a_trial_and_goes_with_the_cell() -> Non
     assert kept.previous("c", ("s", 0)) == 1 and kept.previous("c", ("s", 1)) is None
     f = frame(2, trial=1)  # the next trial's first frame: the noisy belief alone, no commitment
     fields, _ = decision_fields("STG", f, prediction(f, noisy), None, SCENE, P, kept)
-    assert (fields["point"], fields["rule"]) == (11, "safe")
+    assert (fields.point, fields.rule) == (11, "safe")
     kept.record("c", ("s", 1), "belief", 2)
     kept.forget("c")
     assert kept.previous("c", ("s", 1)) is None and len(kept) == 0

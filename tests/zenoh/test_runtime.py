@@ -13,9 +13,12 @@ import pytest
 import zenoh
 
 from schemas import keys
-from schemas.codec import decode, encode
-from schemas.messages import ServiceConfig, ServiceStatus, TrackerFrame
+from schemas.codec import Rejection, decode, encode
+from schemas.messages import HandPrediction, ServiceConfig, ServiceStatus, TrackerFrame
+from schemas.timing import FRAME_PERIOD_S
 from services.runtime import Node, Received, ServiceSettings, open_session
+from services.runtime.lineage import Lineage
+from services.runtime.service import answer, answer_with
 from tests.conftest import unique_cell, wait_until
 
 pytestmark = pytest.mark.zenoh
@@ -39,7 +42,13 @@ def node(service: str, cell: str, endpoint: str) -> Node:
 
 def frame(cell: str, seq: int, **changes: object) -> TrackerFrame:
     base = TrackerFrame(
-        cell=cell, seq=seq, frame_seq=seq, stamp=seq / 34, session="s", trial=0, hand=(0.1, 0.2, 0.3)
+        cell=cell,
+        seq=seq,
+        frame_seq=seq,
+        stamp=seq * FRAME_PERIOD_S,
+        session="s",
+        trial=0,
+        hand=(0.1, 0.2, 0.3),
     )
     return base.model_copy(update=changes)
 
@@ -62,7 +71,7 @@ class Inbox:
     def wait(self, count: int, what: str = "messages") -> None:
         wait_until(lambda: (self.node.poll(0.01), len(self.items) >= count)[1], 10, what)
 
-    def wait_rejected(self, reason: str, count: int = 1) -> None:
+    def wait_rejected(self, reason: Rejection, count: int = 1) -> None:
         wait_until(
             lambda: (self.node.poll(0.01), self.node.rejected[reason] >= count)[1], 10, f"{reason} rejection"
         )
@@ -92,21 +101,21 @@ def test_each_kind_of_bad_input_is_dropped_and_counted(router: str, cell: str) -
         good = frame(cell, 5).model_dump()
         nan = {**good, "hand": [math.nan, 0.0, 0.0]}
         raw.put(key, b"garbage")
-        inbox.wait_rejected("undecodable")
+        inbox.wait_rejected(Rejection.UNDECODABLE)
         raw.put(key, msgpack.packb([1, 2]))
-        inbox.wait_rejected("not_a_map")
+        inbox.wait_rejected(Rejection.NOT_A_MAP)
         raw.put(key, msgpack.packb(nan))
-        inbox.wait_rejected("non_finite")
+        inbox.wait_rejected(Rejection.NON_FINITE)
         raw.put(key, msgpack.packb({**good, "hand": "here"}))
-        inbox.wait_rejected("schema")
+        inbox.wait_rejected(Rejection.SCHEMA)
         raw.put(key, encode(frame("othercell", 5)))
-        inbox.wait_rejected("wrong_cell")
+        inbox.wait_rejected(Rejection.WRONG_CELL)
         raw.put(key, encode(frame(cell, 5)))
         inbox.wait(1)
         raw.put(key, encode(frame(cell, 5)))
-        inbox.wait_rejected("duplicate_seq")
+        inbox.wait_rejected(Rejection.DUPLICATE_SEQ)
         raw.put(key, encode(frame(cell, 3)))
-        inbox.wait_rejected("out_of_order")
+        inbox.wait_rejected(Rejection.OUT_OF_ORDER)
         raw.put(key, encode(frame(cell, 6)))
         inbox.wait(2, "the stream to go on after bad input")
         assert [(m.seq, r.restarted) for m, r in inbox.items] == [(5, False), (6, False)]
@@ -195,7 +204,7 @@ def test_a_huge_seq_is_refused_and_the_stream_goes_on(router: str, cell: str) ->
         huge = encode(frame(cell, 2**64 - 1))
         raw.put(pub.key, huge)  # from another publisher
         raw.put(pub.key, huge, source_info=zenoh.SourceInfo(pub.id, 99))  # claiming the real one's id
-        inbox.wait_rejected("seq_jump", 2)
+        inbox.wait_rejected(Rejection.SEQ_JUMP, 2)
         for k in range(5, 10):
             pub.put(frame(cell, k))
         inbox.wait(10, "the real stream after the jumps")
@@ -216,12 +225,12 @@ def test_a_restart_is_a_new_publisher_not_a_seq_of_zero(router: str, cell: str) 
             pub.put(frame(cell, k))
         inbox.wait(5)
         raw.put(pub.key, encode(frame(cell, 0)), source_info=zenoh.SourceInfo(pub.id, 5))  # same id
-        inbox.wait_rejected("out_of_order", 1)
+        inbox.wait_rejected(Rejection.OUT_OF_ORDER, 1)
         with node("pub2", cell, router) as c:  # a restarted process: a new publisher, from 0
             restarted = c.publisher(keys.TRACKER_FRAME)
             wait_until(lambda: matching(restarted._pub), 5, "a matching subscriber")
             restarted.put(frame(cell, 0))  # while the first one is live: it cannot cut in
-            inbox.wait_rejected("out_of_order", 2)
+            inbox.wait_rejected(Rejection.OUT_OF_ORDER, 2)
             time.sleep(0.6)  # the first one silent (seq.TAKEOVER_S = 0.5 s): the key is free
             restarted.put(frame(cell, 0))
             restarted.put(frame(cell, 1))
@@ -350,3 +359,32 @@ def test_a_failing_handler_is_counted_and_the_service_goes_on(router: str, cell:
         wait_until(lambda: (b.poll(0.01), len(seen) == 2)[1], 10, "frames after the failure")
         assert seen == [0, 2] and b.rejected == {"handler_error": 1}
         assert "ZeroDivisionError: boom" in (b.last_rejection or "")
+
+
+def test_an_answer_is_built_from_its_frames_lineage_and_published(router: str, cell: str) -> None:
+    """``answer_with`` publishes what ``build`` makes of the frame's header, on the cell's publisher
+    (seq 0, 1, ... per publisher); the untyped ``answer`` goes through it."""
+    with node("predictor", cell, router) as a, node("sub", cell, router) as b:
+        got: list[HandPrediction] = []
+        b.subscribe(keys.PREDICTOR_HAND, lambda m, _r: got.append(m))
+        source = frame(cell, 7)
+        received = Received(keys.TRACKER_FRAME.key(cell), cell, recv_wall=100.0, pub_wall=99.5, payload=b"")
+
+        def hand(header: Lineage) -> HandPrediction:
+            return HandPrediction(
+                **header, model="cv", valid=True, mean=(1, 2, 3), variance=(0, 0, 0),
+                window_s=2.0, horizon_s=0.5, fit_ms=0.1,
+            )  # fmt: skip
+
+        wait_until(lambda: matching(a.cell_publisher(keys.PREDICTOR_HAND, cell)._pub), 5, "subscriber")
+        sent = answer_with(a, keys.PREDICTOR_HAND, source, received, hand)
+        answer(
+            a, keys.PREDICTOR_HAND, source, received, model="cv", valid=True, mean=(1, 2, 3),
+            variance=(0, 0, 0), window_s=2.0, horizon_s=0.5, fit_ms=0.1,
+        )  # fmt: skip
+        wait_until(lambda: (b.poll(0.01), len(got) == 2)[1], 10, "both answers")
+        assert got[0] == sent
+        assert (sent.cell, sent.seq, sent.frame_seq, sent.stamp) == (cell, 0, 7, source.stamp)
+        assert (sent.frame_wall, sent.recv_wall) == (99.5, 100.0) and sent.pub_wall >= 100.0
+        but = {"seq": 0, "pub_wall": 0.0}  # the second: the same fields, the publisher's next seq
+        assert got[1].seq == 1 and got[1].model_copy(update=but) == sent.model_copy(update=but)
