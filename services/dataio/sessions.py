@@ -17,11 +17,11 @@ from schemas import keys
 from schemas.codec import DecodeError, decode, encode
 from schemas.keys import parse_key
 from schemas.messages import TrackerFrame, TrialInfo
+from schemas.timing import FRAME_PERIOD_S
 from services.dataio.mcap_files import McapRecording, read_messages, read_metadata
 from services.dataio.samples import SessionEvent, TrackerSample, frame_from_sample
 
 SESSIONS_DIR = Path(__file__).resolve().parents[2] / "sessions"
-FRAME_PERIOD_S = 1.0 / 34.0
 
 
 @dataclass

@@ -14,7 +14,6 @@ below one frame period (29.4 ms). ``max_cells`` is the largest passing N.
 
 from __future__ import annotations
 
-import os
 import tempfile
 import time
 from collections.abc import Iterator
@@ -26,12 +25,14 @@ import numpy as np
 from schemas import keys
 from schemas.codec import DecodeError, decode, encode
 from schemas.messages import HandPrediction, TrackerFrame
+from schemas.timing import FRAME_PERIOD_S
 from services.dataio.sessions import bundled_sessions, load_session
+from services.evaluation.procstat import cpu_seconds
 from services.runtime import Node, ServiceSettings
 from services.runtime.node import Publisher
 from services.stack import Stack, free_endpoint
 
-FRAME_S = 1.0 / 34.0
+FRAME_S = FRAME_PERIOD_S
 BUDGET_MS = FRAME_S * 1e3
 STEPS = (10, 25, 50, 75, 100, 125, 150, 200, 250, 300)
 
@@ -48,7 +49,7 @@ class CellPlayer:
         self.node = Node("bench_cells", ServiceSettings(cell="*", connect=[endpoint]))
         self.motion = motion
         self.jitter = jitter
-        self.publishers: dict[str, Publisher[Any]] = {}
+        self.publishers: dict[str, Publisher[TrackerFrame]] = {}
         self.seq: dict[str, int] = {}
         self.answers: list[tuple[bytes, float]] = []
         self.node.subscribe_raw(keys.PREDICTOR_HAND.key("*"), self._on_answer)
@@ -56,7 +57,7 @@ class CellPlayer:
     def _on_answer(self, _key: str, payload: bytes, recv_wall: float) -> None:
         self.answers.append((payload, recv_wall))
 
-    def frames(self, cells: int, tick: int) -> Iterator[tuple[Publisher[Any], bytes]]:
+    def frames(self, cells: int, tick: int) -> Iterator[tuple[Publisher[TrackerFrame], bytes]]:
         """One tick's frames, one per cell, validated and encoded as they are asked for."""
         for c in range(cells):
             cell = f"bench{c}"
@@ -111,15 +112,6 @@ class CellPlayer:
         self.node.close()
 
 
-def process_cpu_s(pid: int) -> float | None:
-    """User + system CPU time of a process so far, s (Linux /proc; None where there is none)."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def tracker_jitter(regular: bool = False) -> np.ndarray:
     """Offsets of recorded frames from the nominal 34 Hz grid, s (all zero if ``regular``)."""
     if regular:
@@ -160,9 +152,9 @@ def bench(
                 player.node.poll(0.05)
             tick = 0
             for cells in STEPS:
-                cpu_before, wall_before = process_cpu_s(predictor.pid), time.monotonic()
+                cpu_before, wall_before = cpu_seconds(predictor.pid), time.monotonic()
                 result = player.run_step(cells, seconds, tick)
-                cpu_after = process_cpu_s(predictor.pid)
+                cpu_after = cpu_seconds(predictor.pid)
                 result["predictor_cpu_pct"] = (
                     None
                     if cpu_before is None or cpu_after is None

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from schemas.timing import FRAME_PERIOD_S
 from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.predictor.gp.models import (
     CONVERGED,
@@ -37,7 +38,7 @@ from services.predictor.gp.statespace import maximise
 
 WINDOWS_S = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 TICKS = 150
-FRAME_S = 1.0 / 34.0
+FRAME_S = FRAME_PERIOD_S
 STARTS = ([0.1, 0.5, 0.003], [1.0, 2.0, 0.01], [0.01, 0.1, 0.001], [0.5, 5.0, 0.003], [2.0, 0.2, 0.02])
 
 

@@ -21,6 +21,7 @@ from schemas.keys import TRACKER_FRAME, parse_key
 from schemas.messages import Message, RobotState, TargetDecision, TrialInfo
 from services.dataio.mcap_files import read_messages
 from services.dataio.sessions import SESSIONS_DIR, load_session
+from services.evaluation.procstat import rss_mb
 from services.recorder.latency import hop_latencies, summarise
 from services.stack import Stack, free_endpoint
 
@@ -143,17 +144,6 @@ def bench_latency(seconds: float, model: str = "egp", session: Path | None = Non
 
 
 SOAK_SERVICES = ("router", "predictor", "selector", "executor", "recorder", "bridge")
-
-
-def rss_mb(pid: int) -> float | None:
-    """Resident set size of ``pid`` from /proc (``VmRSS``), MB; None once the process is gone."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
 
 
 def _percentile(values: list[float], q: float) -> float | None:

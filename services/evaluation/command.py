@@ -158,13 +158,14 @@ def run_eval(
     by_path = {s.path: s for s in sessions}
     timings: dict[str, float] = {}
     pipeline_metrics: dict[str, TrialMetrics | None] | None = None
+    use: dict[str, dict[str, float | None]] = {}  # per process: CPU s and peak RSS (MB)
     if not in_process_only:
         started = time.monotonic()
         with (
             tempfile.TemporaryDirectory(prefix="hapticflow-eval-") as tmp,
             _bar("five processes", len(plan.runs)) as advance,
         ):
-            summaries = run_pipeline(plan, args, Path(tmp), advance)
+            summaries = run_pipeline(plan, args, Path(tmp), advance, use=use)
             (out / "trials.jsonl").write_text("".join(s.model_dump_json() + "\n" for s in summaries.values()))
         pipeline_metrics = {cell: s.metrics for cell, s in summaries.items()}
         timings["processes_s"] = time.monotonic() - started
@@ -192,6 +193,17 @@ def run_eval(
         f"held {plan.settle_s:.1f} s so the robot can arrive. {agreement}.",
         *(f"- differs: {d}" for d in differ[:20]),
         "Times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + ".",
+        *(
+            [
+                "Processes (CPU s, peak RSS MB, from /proc): "
+                + ", ".join(
+                    f"{n} {u['cpu_s'] or 0:.0f} s {u['peak_rss_mb'] or 0:.0f} MB" for n, u in use.items()
+                )
+                + "."
+            ]
+            if use
+            else []
+        ),
     ]
     report = write_report(records, out, modes, notes)
     made = figures(sessions, records, modes, args, out, plan.settle_s) if make_figures and records else []
@@ -204,6 +216,7 @@ def run_eval(
         "processes_run": pipeline_metrics is not None,
         "agree": len(plan.runs) - len(differ) if pipeline_metrics is not None else None,
         "timings_s": timings,
+        "processes": use,
         "notes": notes,  # the report's head, for `hapticflow report eval` to render it again
     }
     write_json(run_summary, out / "run.json")

@@ -8,22 +8,16 @@ trial ends; that file is the result, and its growing length the progress.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from schemas.messages import TrialSummary
 from services.evaluation.chain import ServiceArgs
+from services.evaluation.procstat import cpu_seconds, peak_rss_mb
 from services.evaluation.runs import write_plan
 from services.stack import Stack, free_endpoint
 from services.tracker_bridge.plan import ReplayPlan
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a running process (Linux /proc), s."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _lines(path: Path) -> int:
@@ -41,9 +35,11 @@ def run_pipeline(
     progress: Callable[[int], None] | None = None,
     inflight: int = 6,
     timeout_s: float = 1800.0,
-    cpu: dict[str, float] | None = None,
+    use: dict[str, dict[str, float | None]] | None = None,
 ) -> dict[str, TrialSummary]:
-    """Every run of ``plan`` through the processes; the recorder's summaries by cell."""
+    """Every run of ``plan`` through the processes; the recorder's summaries by cell. ``use`` gets
+    each process's CPU seconds and peak resident memory (MB) at the end: where the time and the
+    memory go."""
     workdir.mkdir(parents=True, exist_ok=True)
     plan_path = write_plan(plan, workdir / "plan.json")
     recording = workdir / "run.mcap"
@@ -88,10 +84,10 @@ def run_pipeline(
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{seen} of {len(plan.runs)} trials summarised in {timeout_s} s")
             time.sleep(0.2)
-        if cpu is not None:  # what each process spent: where the evaluation's time goes
+        if use is not None:
             for name, proc in stack.procs.items():
                 if proc.poll() is None:
-                    cpu[name] = cpu_seconds(proc.pid)
+                    use[name] = {"cpu_s": cpu_seconds(proc.pid), "peak_rss_mb": peak_rss_mb(proc.pid)}
         if bridge.wait(60) != 0:
             raise RuntimeError(f"the bridge failed:\n{stack.log('bridge')[-3000:]}")
         stack.stop("recorder")

@@ -13,6 +13,8 @@ import math
 import numba
 import numpy as np
 
+from schemas.timing import FRAME_PERIOD_S
+
 # the order of the parameters in the array the kernel reads (belief.BeliefParams.as_array)
 PARAMS = (
     "beta", "switch_per_s", "rest_speed_m_s", "beta_prediction", "prediction_sigma_m", "gaze_kappa_rad",
@@ -87,7 +89,7 @@ def update_rows(
         jumped = 0.0
         for c in range(3):
             jumped += ((x[c] - hand[r, c]) / max(dt_raw, 1e-3) - raw[r, c]) ** 2
-        if math.sqrt(jumped) > max_accel * max(dt_raw, 1.0 / 34.0):
+        if math.sqrt(jumped) > max_accel * max(dt_raw, FRAME_PERIOD_S):
             continue  # a tracker jump: no evidence (the bound grows until the hand is taken there)
         dt = min(dt_raw, 1.0)  # a long gap is one long switch, not more
         eps = 1.0 - math.exp(-switch * dt)

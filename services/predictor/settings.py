@@ -9,6 +9,7 @@ import numpy as np
 from pydantic import Field
 
 from schemas.scene import DEFAULT_SCENE, load_scene
+from schemas.timing import FRAME_RATE_HZ
 from services.predictor.belief import BeliefParams, CellBeliefs, TrackFrame
 from services.predictor.core import DEFAULT_MODEL, PredictorCore, make_model
 from services.runtime.settings import ServiceSettings, settings_config
@@ -46,7 +47,7 @@ def cell_beliefs(settings: PredictorSettings) -> CellBeliefs | None:
 
 def warm_up(settings: PredictorSettings) -> None:
     """Compile and exercise the model once before the service goes live (numba JIT, caches)."""
-    t = np.arange(68) / 34.0
+    t = np.arange(68) / FRAME_RATE_HZ
     x = np.column_stack([np.sin(t), np.cos(t), t]) * 0.1
     make_model(settings.model, settings.cv_samples).predict(t, x, None, settings.horizon_s)
     beliefs = cell_beliefs(settings)
