@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 from schemas.messages import HandPrediction, TrackerFrame
 from schemas.scene import Scene, load_scene
-from services.executor.__main__ import ExecutorSettings, Robot, load_library, make_robot
 from services.executor.library import Library
+from services.executor.settings import ExecutorSettings, Robot, load_library, make_robot
 from services.predictor.answers import goal_of
 from services.predictor.belief import CellBeliefs
 from services.predictor.core import Prediction, PredictorCore, make_model

@@ -28,7 +28,8 @@ from schemas.messages import (
 )
 from services.dataio.sessions import SessionFile, load_session, trial_events
 from services.evaluation.chain import Chain, ServiceArgs, lineage_fields
-from services.executor.__main__ import Robot, event_fields, state_fields
+from services.executor.fields import event_fields, state_fields
+from services.executor.settings import Robot
 from services.predictor.belief import CellBeliefs
 from services.predictor.core import InputError, Prediction, WindowSample
 from services.recorder.core import TrialBook

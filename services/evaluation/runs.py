@@ -13,11 +13,11 @@ from pathlib import Path
 
 from services.dataio.sessions import SessionFile
 from services.evaluation.chain import ServiceArgs
+from services.executor.settings import MODES
 from services.selector.core import STRATEGIES
 from services.tracker_bridge.plan import PlanRun, ReplayPlan
 
 ALL_STRATEGIES = tuple(STRATEGIES)  # STA–STF (the paper's), STV, STG and STGS (beyond it)
-MODES = ("complete", "preempt")
 SETTLE_S = 3.0  # each trial's last frame held this long: a robot on its way arrives (latest here: 1.9 s)
 
 

@@ -18,6 +18,10 @@ EventKind = Literal["segment_start", "arrived", "hold", "resume", "protective_st
 ARRIVAL_TOLERANCE_M = 1e-3
 
 
+class UnknownPoint(ValueError):
+    """A target naming a point the scene does not have (its own rejection, not a stamp out of order)."""
+
+
 @dataclass(frozen=True)
 class Event:
     kind: EventKind
@@ -73,6 +77,8 @@ class KinematicExecutor:
         return moving
 
     def step(self, stamp: float, target: int, now_stamp: float | None = None) -> RobotSnapshot:
+        if all(p.id != target for p in self.scene.points):
+            raise UnknownPoint(f"target {target} is not a point of the scene")
         goal = self.scene.point(target).position
         events: list[Event] = []
         if self.prop is None:  # the robot starts where it is first sent

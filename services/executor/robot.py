@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import functools
 import math
-import tempfile
 from pathlib import Path
 from typing import Protocol
 
@@ -20,6 +19,7 @@ import numpy as np
 
 from schemas.scene import Scene
 from services.executor import ur5
+from services.executor.world import World, WorldPool, base_transform, connect
 
 CONTROL_HZ = 125.0  # the UR5's control rate
 HOME_Q = np.array([0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0])
@@ -47,12 +47,6 @@ class RobotInterface(Protocol):
     def getActualQd(self) -> list[float]: ...
 
     def getActualTCPPose(self) -> list[float]: ...
-
-
-def base_transform(scene: Scene) -> np.ndarray:
-    """Robot base in the scene frame (its placement is a scene parameter)."""
-    c, s = math.cos(scene.robot.yaw_rad), math.sin(scene.robot.yaw_rad)
-    return ur5.pose(scene.robot.position, np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
 
 
 @functools.lru_cache(maxsize=8)
@@ -127,90 +121,67 @@ def axis_angle(rotation: np.ndarray) -> tuple[float, float, float]:
     return (axis[0] * scale, axis[1] * scale, axis[2] * scale)
 
 
-_URDF_DIR = tempfile.TemporaryDirectory(prefix="hapticflow-ur5-")  # removed at exit
-
-
-@functools.lru_cache(maxsize=8)
-def _urdf_for(prop_offset: tuple[float, float, float]) -> Path:
-    """One URDF file per prop offset for the whole process (every simulated arm and twin)."""
-    name = "ur5-" + "_".join(f"{c:.6f}" for c in prop_offset) + ".urdf"
-    return ur5.write_urdf(Path(_URDF_DIR.name) / name, prop_offset)
-
-
 class SimUR5:
     """The UR5 in pybullet (DIRECT, headless), positions set kinematically as a position-controlled
     arm tracks them; self-collision and the human sphere are in the same world for checks. The
-    pybullet world is made on first use (an arm only driven, never asked for geometry, needs none)."""
+    pybullet world is made on first use (an arm only driven, never asked for geometry, needs none);
+    with a ``pool`` it is the pool's one world of the scene, which every query first sets to this
+    arm's joints, so many arms cost one world's memory."""
 
-    def __init__(self, scene: Scene, q0: np.ndarray = HOME_Q, urdf_dir: Path | None = None) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        q0: np.ndarray = HOME_Q,
+        urdf_dir: Path | None = None,
+        pool: WorldPool | None = None,
+    ) -> None:
         import pybullet as pb
 
         self.pb = pb
         self.scene = scene
         self._urdf_dir = urdf_dir
-        self._client: int | None = None
+        self._pool = pool if urdf_dir is None else None  # a URDF of its own is a world of its own
+        self._w: World | None = None
         self.q = np.array(q0, dtype=float)
         self.qd = np.zeros(6)
         self.time_s = 0.0
-        self._applied: tuple[bytes, bytes] | None = None  # the (q, qd) pybullet holds
 
-    def _connect(self) -> int:
-        pb, scene = self.pb, self.scene
-        client = pb.connect(pb.DIRECT)
-        path = (
-            ur5.write_urdf(self._urdf_dir / "ur5.urdf", scene.prop_offset)
-            if self._urdf_dir is not None
-            else _urdf_for(scene.prop_offset)
-        )
-        base = base_transform(scene)
-        orientation = pb.getQuaternionFromEuler((0.0, 0.0, scene.robot.yaw_rad))
-        self._body = pb.loadURDF(
-            str(path),
-            basePosition=tuple(base[:3, 3]),
-            baseOrientation=orientation,
-            useFixedBase=True,
-            flags=pb.URDF_USE_SELF_COLLISION,
-            physicsClientId=client,
-        )
-        self._links = {
-            pb.getJointInfo(self._body, j, physicsClientId=client)[12].decode(): j
-            for j in range(pb.getNumJoints(self._body, physicsClientId=client))
-        }
-        # chain segment of each pybullet link index: base −1 → 0, link k → k, flange and prop → 6
-        self._segment = {-1: 0, **{j: min(j + 1, 6) for j in self._links.values()}}
-        # the link pairs a self-collision is between: with geometry, not neighbours in the chain
-        solid = [j for j in self._segment if pb.getCollisionShapeData(self._body, j, physicsClientId=client)]
-        self._collision_pairs = [
-            (a, b) for a in solid for b in solid if a < b and abs(self._segment[a] - self._segment[b]) > 1
-        ]
-        human = pb.createCollisionShape(pb.GEOM_SPHERE, radius=scene.human.radius, physicsClientId=client)
-        self._human = pb.createMultiBody(0, human, basePosition=scene.human.centre, physicsClientId=client)
-        self._client = client
-        self._applied = None
-        return client
+    def _world(self) -> World:
+        """The pybullet world, made (or taken from the pool) on first use."""
+        if self._w is None:
+            pool = self._pool
+            self._w = (
+                pool.acquire(self.pb, self.scene)
+                if pool is not None
+                else connect(self.pb, self.scene, self._urdf_dir)
+            )
+        return self._w
 
-    def _world(self) -> int:
-        """The pybullet client, the world made on first use."""
-        return self._connect() if self._client is None else self._client
+    @property
+    def has_world(self) -> bool:
+        """Whether the arm holds a pybullet world now (none until geometry is asked, none once released)."""
+        return self._w is not None
 
     @property
     def client(self) -> int:
-        return self._world()
+        return self._world().client
 
     @property
     def body(self) -> int:
-        self._world()
-        return self._body
+        return self._world().body
 
     @property
     def human(self) -> int:
-        self._world()
-        return self._human
+        return self._world().human
 
     @property
     def links(self) -> dict[str, int]:
-        self._world()
-        return self._links
+        return self._world().links
+
+    @property
+    def chain_segment(self) -> dict[int, int]:
+        """Each pybullet link index's chain segment: base −1 → 0, link k → k, flange and prop → 6."""
+        return self._world().segment
 
     # -- ur_rtde-shaped calls -------------------------------------------------------------------
 
@@ -322,39 +293,42 @@ class SimUR5:
         parts of the last link). Asked pair by pair: the same contacts as one query of the whole
         body filtered to these pairs, without computing the neighbours' overlaps (~6× faster)."""
         self._sync()
-        pb, client = self.pb, self._world()
-        body = self._body
-        return any(
-            pb.getClosestPoints(body, body, 0.0, a, b, physicsClientId=client)
-            for a, b in self._collision_pairs
-        )
+        pb, world = self.pb, self._world()
+        body, client = world.body, world.client
+        pairs = world.collision_pairs
+        return any(pb.getClosestPoints(body, body, 0.0, a, b, physicsClientId=client) for a, b in pairs)
 
     def release(self) -> None:
-        """Free the pybullet world (memory) and keep the arm's state (joints, velocities, time):
-        the next geometry query makes the world again and puts the arm back at its joints, so
-        every answer is the one the old world would have given (bodies, links and collision pairs
-        are all made anew by ``_connect``; geometry depends only on the joints)."""
-        if self._client is not None:
-            self.pb.disconnect(self._client)
-        self._client = None
-        self._applied = None
+        """Free the pybullet world (memory; a shared one once no other arm holds it) and keep the
+        arm's state (joints, velocities, time): the next geometry query makes the world again and
+        puts the arm back at its joints, so every answer is the one the old world would have given
+        (bodies, links and collision pairs are all made anew by ``connect``; geometry depends only
+        on the joints)."""
+        world, self._w = self._w, None
+        if world is None:
+            return
+        if self._pool is not None:
+            self._pool.release(self.pb, self.scene, world)
+        else:
+            self.pb.disconnect(world.client)
 
     def close(self) -> None:
         self.release()
 
     def _sync(self) -> None:
         """Put pybullet at the arm's (q, qd) if it is not there yet (motion commands only set
-        them: the simulated arm's time does not need pybullet, its geometry queries do)."""
-        if self._applied != (self.q.tobytes(), self.qd.tobytes()):
+        them: the simulated arm's time does not need pybullet, its geometry queries do). The
+        world says what it holds, so another arm sharing it since is noticed."""
+        if self._world().applied != (self.q.tobytes(), self.qd.tobytes()):
             self._apply()
 
     def _apply(self) -> None:
-        client = self._world()
+        world = self._world()
         for j in range(6):
             self.pb.resetJointState(
-                self._body, j, float(self.q[j]), float(self.qd[j]), physicsClientId=client
+                world.body, j, float(self.q[j]), float(self.qd[j]), physicsClientId=world.client
             )
-        self._applied = (self.q.tobytes(), self.qd.tobytes())
+        world.applied = (self.q.tobytes(), self.qd.tobytes())
 
 
 class ClearanceBound:

@@ -171,7 +171,7 @@ def test_the_pairwise_self_collision_check_is_the_whole_body_query(sim: SimUR5) 
     for q in np.random.default_rng(11).uniform(-math.pi, math.pi, (600, 6)):
         sim.place(q)
         contacts = pb.getClosestPoints(sim.body, sim.body, 0.0, physicsClientId=sim.client)
-        whole = any(abs(sim._segment[c[3]] - sim._segment[c[4]]) > 1 for c in contacts)
+        whole = any(abs(sim.chain_segment[c[3]] - sim.chain_segment[c[4]]) > 1 for c in contacts)
         assert sim.self_collision() == whole
         found += whole
     assert 50 < found < 550  # both kinds were tried
@@ -247,7 +247,7 @@ def test_the_driven_arm_needs_no_pybullet_until_asked(sim: SimUR5) -> None:
     driven = SimUR5(SCENE, HOME_Q)
     target = HOME_Q + 0.004
     driven.servoJ(list(target), time=0.008)
-    assert driven._client is None  # no world yet: nothing asked for geometry
+    assert not driven.has_world  # no world yet: nothing asked for geometry
     position, _ = driven.link_pose("flange")  # the world follows the arm when asked
     assert np.allclose(position, ur5.forward(driven.q)[:3, 3], atol=1e-6)
     driven.close()

@@ -85,9 +85,9 @@ def test_a_stale_target_stops_the_robot_within_the_timeout(library: Library) -> 
 def test_a_protective_stop_keeps_the_robot_out_of_the_clearance(library: Library) -> None:
     executor = UR5Executor(SCENE, library)
     executor.step(0.0, 12)
-    executor.min_clearance_m = 0.12  # point 12 itself is 0.104 m from the sphere: the way there is not
+    executor.arm.min_clearance_m = 0.12  # point 12 itself is 0.104 m from the sphere: the way there is not
     snap = executor.step(FRAME_S, 2)
-    executor.min_clearance_m = 0.2
+    executor.arm.min_clearance_m = 0.2
     snaps = [executor.step(FRAME_S * k, 2) for k in range(2, 20)]
     kinds = [e.kind for s in [snap, *snaps] for e in s.events]
     assert "protective_stop" in kinds
@@ -135,7 +135,7 @@ def test_a_protective_stop_brakes_before_the_clearance_not_inside_it(library: Li
 
     executor = UR5Executor(SCENE, library)
     executor.step(0.0, 2)
-    executor.min_clearance_m = 0.11  # point 12 itself is 0.104 m away: the arm must stop short of it
+    executor.arm.min_clearance_m = 0.11  # point 12 itself is 0.104 m away: the arm must stop short of it
     probe = SimUR5(SCENE)
     closest, kinds = np.inf, []
     for k in range(1, 120):
@@ -288,7 +288,7 @@ def test_the_clearance_certifier_changes_no_decision(
     def run() -> tuple[list[tuple[float, str, int | None, int | None]], np.ndarray]:
         executor = UR5Executor(SCENE, library, mode=mode)  # type: ignore[arg-type]
         executor.step(0.0, 2)
-        executor.min_clearance_m = 0.09
+        executor.arm.min_clearance_m = 0.09
         events = play(executor, detections, 9.0)
         joints = np.array(executor.step(9.0, 14).joints)
         executor.close()
@@ -317,7 +317,7 @@ def test_the_kinematic_stand_in_stamps_its_events_and_sums_its_moves() -> None:
 def test_cell_modes_pick_each_cells_mode_from_the_command_line() -> None:
     from pydantic import ValidationError
 
-    from services.executor.__main__ import ExecutorSettings
+    from services.executor.settings import ExecutorSettings
     from services.runtime.settings import parse_settings
 
     for argv in (

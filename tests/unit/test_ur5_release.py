@@ -1,22 +1,20 @@
 """Freeing an idle UR5's pybullet worlds changes nothing: the worlds are made again on the next
-geometry query, the arm where it was; the executor adapter frees a held cell's worlds after
+geometry query, the arm where it was; the executor's schedule frees a held cell's worlds after
 ``idle_release_s`` and keeps only running cells in its idle loop."""
 
 from __future__ import annotations
 
-import types
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import pytest
 
-from schemas.messages import TargetDecision
 from schemas.scene import load_scene
 from services.executor.core import RobotSnapshot
 from services.executor.library import Library
 from services.executor.robot import SimUR5
+from services.executor.scheduling import Schedule
 from services.executor.ur5_core import UR5Executor
-from services.runtime import Node, Received
 
 pytestmark = pytest.mark.unit
 SCENE = load_scene()
@@ -41,11 +39,11 @@ def test_a_released_sim_answers_as_before_in_a_new_world(library: Library) -> No
     sim.place(q)
     before = geometry()
     sim.release()
-    assert sim._client is None and np.array_equal(sim.q, q)
+    assert not sim.has_world and np.array_equal(sim.q, q)
     other = SimUR5(SCENE)
     other.place(library.configurations[2])
     other.human_clearance_m()  # another world now holds the client id the first one had
-    assert geometry() == before and sim._client is not None
+    assert geometry() == before and sim.has_world
     sim.release()
     sim.release()  # twice is harmless
     sim.servoJ(list(library.configurations[2]))  # moved while released: placed there on reconnect
@@ -69,10 +67,10 @@ def _trial(library: Library, mode: str, release: bool) -> tuple[list[RobotSnapsh
         if not release:
             return
         states = {
-            "rest": executor.segment is None,
-            "segment": executor.segment is not None,
-            "preempt": executor.preempt_to is not None,
-            "stopped": executor.stopped,
+            "rest": executor.motion.segment is None,
+            "segment": executor.motion.segment is not None,
+            "preempt": executor.motion.preempt_to is not None,
+            "stopped": executor.motion.stopped,
             "held": executor.holding,
         }
         if k % 4 == 0 or states["preempt"] or states["held"] or states["stopped"]:
@@ -80,7 +78,7 @@ def _trial(library: Library, mode: str, release: bool) -> tuple[list[RobotSnapsh
             released.update(name for name, on in states.items() if on)
 
     snaps.append(executor.step(0.0, 2))
-    executor.min_clearance_m = 0.09  # some way passes closer: a protective stop
+    executor.arm.min_clearance_m = 0.09  # some way passes closer: a protective stop
     pending, current, k = list(DETECTIONS), 2, 1
     while k * FRAME_S <= 9.0:
         t = k * FRAME_S
@@ -115,135 +113,72 @@ def test_releasing_the_worlds_changes_no_event_and_no_joint(library: Library, mo
         assert a == b  # events (kind, points, detail, time, route), joints, geometry: exactly equal
 
 
-class _FakeNode:
-    def __init__(self) -> None:
-        self.handlers: list[Any] = []
-        self.published: list[Any] = []
-
-    def subscribe(self, stream: Any, handler: Any, **_: Any) -> None:
-        self.handlers.append(handler)
-
-    def at_close(self, callback: Any) -> None:
-        pass
-
-    def reject(self, key: str, err: Any) -> None:
-        raise AssertionError(f"rejected {key}: {err}")
-
-    def publisher(self, stream: Any, cell: str | None = None) -> Any:
-        return types.SimpleNamespace(put=self.published.append)
-
-    def cell_publisher(self, stream: Any, cell: str) -> Any:
-        return types.SimpleNamespace(put=self.published.append, next_seq=lambda: len(self.published))
-
-    def on_cell_expired(self, callback: Any) -> None:
-        pass
-
-
-def _target(cell: str, seq: int, stamp: float, point: int) -> tuple[TargetDecision, Received]:
-    message = TargetDecision(
-        cell=cell,
-        seq=seq,
-        stamp=stamp,
-        frame_seq=seq,
-        frame_wall=0.0,
-        recv_wall=0.0,
-        pub_wall=0.0,
-        strategy="test",
-        point=point,
-        kind="interaction",
-        rule="nn",
-        hand_used=(0.0, 0.0, 0.0),
-    )
-    return message, Received(f"hri/{cell}/target", cell, 0.0, None, b"")
-
-
-def _adapter_run(
-    monkeypatch: pytest.MonkeyPatch, clock: str, idle_release_s: float
-) -> tuple[list[dict[str, Any]], list[tuple[str, int, int]]]:
-    """The adapter on one cell: two targets, 2 s without one (20 ms ticks), 5 s more, then targets
-    again. The messages it published (less their wall time) and what happened at checkpoints."""
-    import services.executor.__main__ as adapter
-
-    wall = [100.0]
-    monkeypatch.setattr(adapter, "time", types.SimpleNamespace(monotonic=lambda: wall[0]))
-    made: list[Any] = []
-
-    class Recording(UR5Executor):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            self.idle_calls = self.releases = 0
-            made.append(self)
-
-        def advance(self, now_stamp: float) -> Any:
-            self.idle_calls += 1
-            return super().advance(now_stamp)
-
-        def hold_if_stale(self, now_stamp: float) -> Any:
-            self.idle_calls += 1
-            return super().hold_if_stale(now_stamp)
-
-        def release_geometry(self) -> None:
-            self.releases += 1
-            super().release_geometry()
-
-    monkeypatch.setattr(adapter, "UR5Executor", Recording)
-    settings = adapter.ExecutorSettings(
-        clock=clock,  # type: ignore[arg-type]
-        stale_timeout_s=0.5,
-        idle_release_s=idle_release_s,
-    )
-    node = _FakeNode()
-    on_idle = adapter.build(cast(Node, node), settings)
-    assert on_idle is not None
-    (on_target,) = node.handlers
+def _scheduled_run(
+    library: Library, clock: str, idle_release_s: float
+) -> tuple[list[Any], list[tuple[str, int, int]]]:
+    """One cell as the service runs it (its ``Schedule`` around a ``UR5Executor``, in the adapter's
+    order): two targets, 2 s without one (20 ms ticks), 5 s more, then targets again. Its snapshots
+    and idle events, and at checkpoints how often it was run between targets and how often freed."""
+    wall = 100.0
+    schedule = Schedule(clock == "wall", idle_release_s)
+    robot = UR5Executor(SCENE, library)
+    out: list[Any] = []
+    idle_runs = frees = 0
     checkpoints = []
 
+    def target(seq: int, stamp: float, point: int) -> None:
+        arrival = schedule.arrive("c1", stamp, seq, wall)
+        out.append(robot.step(stamp, point, arrival.now_stamp))
+        schedule.taken("c1", stamp, seq, wall, runs_between=True)
+
     def tick(seconds: float) -> None:
-        wall[0] += seconds
-        on_idle()
+        nonlocal idle_runs, frees, wall
+        wall += seconds
+        for cell in schedule.running():
+            now = None if robot.holding else schedule.session_now(cell, wall)
+            if now is not None:
+                idle_runs += 1
+                out.append(robot.advance(now))
+            schedule.settle(cell, robot.holding)
+        for _ in schedule.releases(wall):
+            frees += 1
+            robot.release_geometry()
 
-    def checkpoint(name: str) -> None:
-        (robot,) = made
-        checkpoints.append((name, robot.idle_calls, robot.releases))
-
-    on_target(*_target("c1", 0, 0.0, 2))
-    wall[0] += FRAME_S
-    on_target(*_target("c1", 1, FRAME_S, 11))  # heading for 11 when the targets stop
+    target(0, 0.0, 2)
+    wall += FRAME_S
+    target(1, FRAME_S, 11)  # heading for 11 when the targets stop
     for _ in range(100):
         tick(0.02)
-    checkpoint("held")
+    checkpoints.append(("held", idle_runs, frees))
     for _ in range(20):
         tick(0.02)
-    checkpoint("held, later")
+    checkpoints.append(("held, later", idle_runs, frees))
     tick(1.0)
-    checkpoint("3 s")
+    checkpoints.append(("3 s", idle_runs, frees))
     tick(5.0)
-    checkpoint("8 s")
+    checkpoints.append(("8 s", idle_runs, frees))
     for k in range(2, 40):
-        wall[0] += FRAME_S
-        on_target(*_target("c1", k, 8.0 + k * FRAME_S, 24))
+        wall += FRAME_S
+        target(k, 8.0 + k * FRAME_S, 24)
         tick(0.002)
         tick(0.004)
-    checkpoint("running")
-    made[0].close()
-    published = [m.model_dump(exclude={"pub_wall"}) for m in node.published]
-    return published, checkpoints
+    checkpoints.append(("running", idle_runs, frees))
+    robot.close()
+    return out, checkpoints
 
 
 @pytest.mark.parametrize("clock", ["frames", "wall"])
-def test_the_adapter_holds_then_frees_an_idle_cell_and_goes_on_from_its_joints(
-    library: Library, monkeypatch: pytest.MonkeyPatch, clock: str
+def test_the_schedule_holds_then_frees_an_idle_cell_and_it_goes_on_from_its_joints(
+    library: Library, clock: str
 ) -> None:
-    freed, checkpoints = _adapter_run(monkeypatch, clock, idle_release_s=3.0)
-    kept, kept_checkpoints = _adapter_run(monkeypatch, clock, idle_release_s=1e9)
-    assert freed == kept  # every state and event exactly as if the worlds had stayed
+    freed, checkpoints = _scheduled_run(library, clock, idle_release_s=3.0)
+    kept, kept_checkpoints = _scheduled_run(library, clock, idle_release_s=1e9)
+    assert freed == kept  # every snapshot and event exactly as if the worlds had stayed
     (_, held, released), (_, later, _), (_, _, at_3), (_, _, at_8), (_, running, _) = checkpoints
     assert released == 0 and at_3 == 1 and at_8 == 1  # freed once, when 3 s old
     assert later == held  # held: out of the idle loop until a new target
     if clock == "wall":
-        assert running > held  # a new target: back in the loop
+        assert held > 0 and running > held  # run between targets until held; a new target: again
     else:  # the frames' clock: nothing happens between targets (the gap is held in step)
         assert running == held == 0
     assert [c[2] for c in kept_checkpoints] == [0] * 5
-    events = [m["event"] for m in freed if "event" in m]
-    assert events[:2] == ["segment_start", "hold"] and "resume" in events
