@@ -26,7 +26,7 @@ endif
 HF_BRIDGE_ARGS ?= --pacing realtime --loop
 export HF_ENDPOINT HF_BRIDGE_ARGS
 
-.PHONY: install lock library certs credentials up test test-unit eval bench readme lint typecheck schemas sessions clean
+.PHONY: install lock library certs credentials up test test-unit eval eval-full bench readme lint typecheck schemas sessions clean
 
 install: $(STAMP)
 
@@ -79,8 +79,13 @@ up: library $(UP_DEPS)
 test: library
 	$(BIN)/python -m pytest
 
+# every run in-process, and through the five processes every strategy and mode on the first
+# session's trials (their metrics compared trial by trial); eval-full takes every run both ways
 eval: library
-	$(BIN)/hapticflow eval --out results/eval --json results/eval/trials.json
+	$(BIN)/hapticflow eval --processes sample --out results/eval --json results/eval/trials.json
+
+eval-full: library
+	$(BIN)/hapticflow eval --processes all --out results/eval --json results/eval/trials.json
 
 # Every figure the README quotes: each command writes its JSON (with the command, the commit and
 # the machine under "provenance") into results/bench/, then the README's tables are regenerated

@@ -8,7 +8,7 @@ import json
 import signal
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, cast
 
 import typer
 
@@ -347,9 +347,16 @@ def eval_cmd(
         int | None, typer.Option(help="In-process worker processes (default: one per core).")
     ] = None,
     figures: Annotated[bool, typer.Option(help="Draw the figures.")] = True,
+    processes: Annotated[
+        str,
+        typer.Option(
+            help="Through the five processes too: 'all' runs, a 'sample' (every strategy and mode on"
+            " the first session's trials) or 'none'; every run goes in-process, compared trial by trial."
+        ),
+    ] = "all",
 ) -> None:
     """Every strategy over every session through the five processes and in-process; a report."""
-    from services.evaluation.command import run_eval, run_sweep
+    from services.evaluation.command import Processes, run_eval, run_sweep
     from services.evaluation.runs import ALL_STRATEGIES, MODES
 
     chosen = _names(strategies, ALL_STRATEGIES, "strategies")
@@ -360,7 +367,12 @@ def eval_cmd(
         paths = [p for p in paths if not ("=" in p.name and not p.exists())]
         typer.echo(run_sweep(paths, chosen, modes, sweep, out, workers, json_out).read_text())
         return
-    result = run_eval(paths, chosen, modes, out, in_process, json_out, workers, figures)
+    if processes not in ("all", "sample", "none"):
+        raise typer.BadParameter(f"--processes {processes!r}: one of all, sample, none")
+    result = run_eval(
+        paths, chosen, modes, out, in_process, json_out, workers, figures,
+        processes=cast(Processes, processes),
+    )  # fmt: skip
     typer.echo(Path(result["report"]).read_text())
     typer.echo(f"report: {result['report']}")
     if not result["agree"]:

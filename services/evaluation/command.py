@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -139,6 +139,14 @@ def figures(
     return made
 
 
+Processes = Literal["all", "sample", "none"]
+
+
+def _sample(plan: ReplayPlan, session: Path) -> ReplayPlan:
+    """The plan's runs of one session: every strategy and mode on its trials."""
+    return plan.model_copy(update={"runs": [r for r in plan.runs if r.session == session]})
+
+
 def run_eval(
     session_paths: Sequence[Path],
     strategies: Sequence[str],
@@ -149,7 +157,12 @@ def run_eval(
     workers: int | None = None,
     make_figures: bool = True,
     settle_s: float | None = None,
+    processes: Processes = "all",
 ) -> dict[str, Any]:
+    """Every run in-process; through the five processes too, all of them or (``processes`` =
+    ``sample``) every strategy and mode on the first session's trials, compared trial by trial.
+    The records are the processes' metrics where they ran, else the in-process ones (equal where
+    both ran, or the evaluation fails)."""
     run_started = time.monotonic()
     out.mkdir(parents=True, exist_ok=True)
     sessions = load_sessions(session_paths, out / "sessions")
@@ -159,13 +172,14 @@ def run_eval(
     timings: dict[str, float] = {}
     pipeline_metrics: dict[str, TrialMetrics | None] | None = None
     use: dict[str, dict[str, float | None]] = {}  # per process: CPU s and peak RSS (MB)
-    if not in_process_only:
+    piped = plan if processes == "all" else _sample(plan, sessions[0].path)
+    if not in_process_only and processes != "none":
         started = time.monotonic()
         with (
             tempfile.TemporaryDirectory(prefix="hapticflow-eval-") as tmp,
-            _bar("five processes", len(plan.runs)) as advance,
+            _bar("five processes", len(piped.runs)) as advance,
         ):
-            summaries = run_pipeline(plan, args, Path(tmp), advance, use=use)
+            summaries = run_pipeline(piped, args, Path(tmp), advance, use=use)
             (out / "trials.jsonl").write_text("".join(s.model_dump_json() + "\n" for s in summaries.values()))
         pipeline_metrics = {cell: s.metrics for cell, s in summaries.items()}
         timings["processes_s"] = time.monotonic() - started
@@ -174,18 +188,25 @@ def run_eval(
         results = evaluate(plan, args, workers, progress=advance)
     timings["in_process_s"] = time.monotonic() - started
     inproc = {r.run.cell: r.metrics for r in results}
-    differ = compare(pipeline_metrics, inproc) if pipeline_metrics is not None else []
-    source = pipeline_metrics if pipeline_metrics is not None else inproc
+    compared = {c: inproc.get(c) for c in pipeline_metrics} if pipeline_metrics is not None else {}
+    differ = compare(pipeline_metrics, compared) if pipeline_metrics is not None else []
+    source = {**inproc, **(pipeline_metrics or {})}
     records = [
         trial_record(by_path[r.run.session], r.info, m)
         for r in results
         if (m := source.get(r.run.cell)) is not None
     ]
+    sampled = (
+        f" (every strategy and mode on {sessions[0].path.stem}'s trials: {len(piped.runs)} of "
+        f"{len(plan.runs)} runs through the processes, `--processes all` for every run)"
+        if pipeline_metrics is not None and len(piped.runs) < len(plan.runs)
+        else ""
+    )
     agreement = (
         "in-process only (no processes run)"
         if pipeline_metrics is None
-        else f"processes and in-process metrics agree on {len(plan.runs) - len(differ)} of "
-        f"{len(plan.runs)} trials"
+        else f"processes and in-process metrics agree on {len(piped.runs) - len(differ)} of "
+        f"{len(piped.runs)} trials{sampled}"
     )
     notes = [
         f"{len(sessions)} sessions ({', '.join(s.path.stem for s in sessions)}), {len(plan.runs)} runs: "
@@ -214,7 +235,8 @@ def run_eval(
         "modes": list(modes),
         "runs": len(plan.runs),
         "processes_run": pipeline_metrics is not None,
-        "agree": len(plan.runs) - len(differ) if pipeline_metrics is not None else None,
+        "processes_runs": len(piped.runs) if pipeline_metrics is not None else 0,
+        "agree": len(piped.runs) - len(differ) if pipeline_metrics is not None else None,
         "timings_s": timings,
         "processes": use,
         "notes": notes,  # the report's head, for `hapticflow report eval` to render it again

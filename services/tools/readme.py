@@ -435,7 +435,8 @@ def eval_headline(src: Source) -> str:
         )
     t = run["timings_s"]
     agree = (
-        f"the processes and in-process agree on {run['agree']} of {run['runs']} trials"
+        f"the processes and in-process agree on {run['agree']} of {run.get('processes_runs') or run['runs']}"
+        f" trials run both ways"
         if run["processes_run"]
         else "in-process only"
     )

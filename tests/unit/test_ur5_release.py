@@ -15,6 +15,7 @@ from services.executor.library import Library
 from services.executor.robot import SimUR5
 from services.executor.scheduling import Schedule
 from services.executor.ur5_core import UR5Executor
+from tests.unit.conftest import sim_geometry
 
 pytestmark = pytest.mark.unit
 SCENE = load_scene()
@@ -26,15 +27,7 @@ def test_a_released_sim_answers_as_before_in_a_new_world(library: Library) -> No
     q = library.configurations[12]
 
     def geometry() -> tuple[Any, ...]:
-        position, rotation = sim.link_pose("prop")
-        return (
-            sim.human_clearance_m(),
-            sim.self_collision(),
-            tuple(sim.prop_position()),
-            tuple(position),
-            rotation.tobytes(),
-            dict(sim.links),
-        )
+        return (*sim_geometry(sim), dict(sim.links))
 
     sim.place(q)
     before = geometry()

@@ -3,8 +3,6 @@ cells all share one: 30 cells cost a few MB, not 30 worlds (~28 MB each)."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import pytest
 
@@ -14,20 +12,10 @@ from services.executor.library import Library
 from services.executor.robot import SimUR5
 from services.executor.ur5_core import UR5Executor
 from services.executor.world import WorldPool
+from tests.unit.conftest import sim_geometry
 
 pytestmark = pytest.mark.unit
 SCENE = load_scene()
-
-
-def _geometry(sim: SimUR5) -> tuple[Any, ...]:
-    position, rotation = sim.link_pose("prop")
-    return (
-        sim.human_clearance_m(),
-        sim.self_collision(),
-        tuple(sim.prop_position()),
-        tuple(position),
-        rotation.tobytes(),
-    )
 
 
 def test_arms_sharing_a_world_answer_as_each_in_its_own(library: Library) -> None:
@@ -47,14 +35,14 @@ def test_arms_sharing_a_world_answer_as_each_in_its_own(library: Library) -> Non
             alone_a.servoJ(list(qa), time=0.008)
         b.place(qb)
         alone_b.place(qb)
-        assert _geometry(a) == _geometry(alone_a)  # b set the world's joints last
-        assert _geometry(b) == _geometry(alone_b)
+        assert sim_geometry(a) == sim_geometry(alone_a)  # b set the world's joints last
+        assert sim_geometry(b) == sim_geometry(alone_b)
     assert a.client == b.client != alone_a.client and pool.worlds == 1
     a.release()
     assert pool.worlds == 1 and not a.has_world and b.has_world  # b still holds it
     b.close()
     assert pool.worlds == 0
-    assert _geometry(a) == _geometry(alone_a) and pool.worlds == 1  # made again for a
+    assert sim_geometry(a) == sim_geometry(alone_a) and pool.worlds == 1  # made again for a
     a.close()
     a.close()  # twice is harmless
     assert pool.worlds == 0
