@@ -410,6 +410,15 @@ def alpha_readings(src: Source) -> str:
 # --- Evaluation --------------------------------------------------------------------------------
 
 
+
+def _process_use(run: dict[str, Any]) -> str:
+    """Each process's CPU seconds and peak RSS in the processes' run (run.json 'processes')."""
+    use = run.get("processes") or {}
+    if not use:
+        return ""
+    parts = ", ".join(f"{n} {u['cpu_s'] or 0:.0f} s / {u['peak_rss_mb'] or 0:.0f} MB" for n, u in use.items())
+    return f" CPU and peak RSS per process (from `/proc`): {parts}."
+
 def eval_headline(src: Source) -> str:
     """Tables 7–10 (all trials, complete mode) with the paper's, and the relative improvements."""
     trials, run = src.trials(), src.eval_run()
@@ -446,7 +455,7 @@ def eval_headline(src: Source) -> str:
         f"{run['runs']} trials ({len(run['sessions'])} sessions × {len(run['strategies'])} strategies × "
         f"{len(run['modes'])} modes); {agree}. Times: {t.get('processes_s', 0):.0f} s through the "
         f"processes, {t['in_process_s']:.0f} s in-process, {t['total_s']:.0f} s in all with the report and "
-        "the figures.",
+        "the figures." + _process_use(run),
         "",
         made_by(run),
     ]
