@@ -354,12 +354,6 @@ class ClearanceBound:
         self.measured = 0  # pybullet queries made (for profiling)
         self.certified = 0
 
-    def lower_bound(self, q: np.ndarray) -> float:
-        """The best bound on the clearance at ``q`` from the measured poses (−inf if none)."""
-        if not len(self._clearance):
-            return -math.inf
-        return float((self._clearance - np.abs(self._q - q) @ self.reach).max())
-
     def measure(self, q: np.ndarray) -> float:
         """The clearance at ``q`` from pybullet (the sim is placed there), remembered."""
         self.sim.place(q)

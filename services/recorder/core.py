@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TypedDict
 
 from schemas.codec import Rejection
 from schemas.messages import (
@@ -141,6 +141,20 @@ class TrialBook:
         return frame_seq >= self.start.frame_seq and (self.end is None or frame_seq <= self.end.frame_seq)
 
 
+class SummaryFields(TypedDict):
+    """A ``TrialSummary``'s fields of the trial's own book (the header and metrics aside)."""
+
+    session: str
+    trial: int
+    from_point: int | None
+    to_point: int | None
+    frames: int
+    frames_announced: int
+    streams: dict[str, StreamStats]
+    rejected: dict[str, int]
+    duration_s: float
+
+
 class RecorderCore:
     """Trial bookkeeping for any number of cells."""
 
@@ -222,7 +236,7 @@ class RecorderCore:
         return ready
 
     @staticmethod
-    def summary_fields(book: TrialBook, frame_suffix: str) -> dict[str, Any]:
+    def summary_fields(book: TrialBook, frame_suffix: str) -> SummaryFields:
         assert book.end is not None
         streams = {k: v.stats() for k, v in sorted(book.streams.items())}
         frames = streams[frame_suffix].messages if frame_suffix in streams else 0

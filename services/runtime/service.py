@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gc
 from collections.abc import Callable, Sequence
-from typing import Any, Generic, TypeVar
+from typing import Generic, TypeVar
 
 from schemas.keys import Stream
 from schemas.messages import Derived, Message
@@ -32,12 +32,6 @@ def answer_with(
     message = build(lineage(source, received, pub.next_seq()))
     pub.put(message)
     return message
-
-
-def answer(node: Node, stream: Stream[D], source: Message, received: Received, **fields: Any) -> None:
-    """``answer_with`` for ``stream.model(**header, **fields)``: ``fields`` are not type-checked
-    (kept for the services that build them as dicts; new code uses ``answer_with``)."""
-    answer_with(node, stream, source, received, lambda header: stream.model(**header, **fields))
 
 
 class CellPublishers(Generic[M]):

@@ -22,7 +22,6 @@ from a new publisher.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from collections import Counter
@@ -33,6 +32,7 @@ from schemas.messages import HandPrediction, TrackerFrame
 from schemas.scene import load_scene
 from services.runtime import Node, Received
 from services.runtime.service import answer_with, serve
+from services.runtime.throttle import Throttle
 from services.selector.commitments import Commitments
 from services.selector.core import NEEDS_PREDICTION, Fallback
 from services.selector.fields import decision_fields
@@ -63,19 +63,14 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
     pairing: Pairing[Frame, HandPrediction] = Pairing(settings.wait_s(), settings.max_frames_behind)
     alive_tokens: set[str] = set()
     by_reason: Counter[str] = Counter()
-    refusals_logged: dict[str, tuple[float, int]] = {}  # reason → (last logged, refused since)
+    throttle = Throttle(REFUSAL_LOG_S)  # each kind of warning once per REFUSAL_LOG_S
 
     def refused(key: str, refusal: Refusal) -> None:
-        now = time.monotonic()
-        last, since = refusals_logged.get(refusal.reason, (-REFUSAL_LOG_S, 0))
-        if now - last < REFUSAL_LOG_S:
-            refusals_logged[refusal.reason] = (last, since + 1)
+        since = throttle.due(f"refused:{refusal.reason}", time.monotonic())
+        if since is None:
             return
         more = f" ({since} more since the last report)" if since else ""
         node.log.warning("prediction refused on %s: %s: %s%s", key, refusal.reason, refusal.detail, more)
-        refusals_logged[refusal.reason] = (now, 0)
-
-    no_belief_logged = [-math.inf]
 
     def publish(ready: Ready[Frame, HandPrediction]) -> None:
         frame, received = ready.frame
@@ -87,16 +82,17 @@ def build(node: Node, settings: SelectorSettings) -> Callable[[], None] | None:
         )
         node.deadline_misses += Fallback.DEADLINE in reasons
         node.fallbacks += bool(reasons)
-        if Fallback.NO_GOAL_BELIEF in reasons and time.monotonic() - no_belief_logged[0] > REFUSAL_LOG_S:
-            no_belief_logged[0] = time.monotonic()  # a predictor setting: said where it shows, sparingly
+        # a predictor setting: said where it shows, sparingly
+        if (
+            Fallback.NO_GOAL_BELIEF in reasons
+            and throttle.due("no_goal_belief", time.monotonic()) is not None
+        ):
             node.log.warning(
                 "cell %s: predictions carry no goal belief, %s decides as STC (the predictor's"
                 " goal_belief = true publishes it)", frame.cell, strategy(frame.cell),
             )  # fmt: skip
         by_reason.update(r for r in reasons if r in FALLBACKS)
-        answer_with(
-            node, keys.SELECTOR_TARGET, frame, received, fields.message
-        )  # publisher: goes with the cell
+        answer_with(node, keys.SELECTOR_TARGET, frame, received, fields.message)  # the cell's publisher
 
     def on_frame(frame: TrackerFrame, received: Received) -> None:
         if strategy(frame.cell) not in NEEDS_PREDICTION:

@@ -410,7 +410,6 @@ def alpha_readings(src: Source) -> str:
 # --- Evaluation --------------------------------------------------------------------------------
 
 
-
 def _process_use(run: dict[str, Any]) -> str:
     """Each process's CPU seconds and peak RSS in the processes' run (run.json 'processes')."""
     use = run.get("processes") or {}
@@ -418,6 +417,7 @@ def _process_use(run: dict[str, Any]) -> str:
         return ""
     parts = ", ".join(f"{n} {u['cpu_s'] or 0:.0f} s / {u['peak_rss_mb'] or 0:.0f} MB" for n, u in use.items())
     return f" CPU and peak RSS per process (from `/proc`): {parts}."
+
 
 def eval_headline(src: Source) -> str:
     """Tables 7–10 (all trials, complete mode) with the paper's, and the relative improvements."""

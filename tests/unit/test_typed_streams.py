@@ -29,7 +29,7 @@ from schemas.messages import (
 from services.runtime import Node, Received
 from services.runtime.lineage import Lineage
 from services.runtime.node import Publisher
-from services.runtime.service import CellPublishers, answer, answer_with
+from services.runtime.service import CellPublishers, answer_with
 
 
 def on_frame(frame: TrackerFrame, received: Received) -> None: ...
@@ -62,7 +62,6 @@ def wire(node: Node, frame: TrackerFrame, hand: HandPrediction, rx: Received) ->
     answer_with(node, keys.EXECUTOR_EVENT, hand, rx, lambda h: ExecutorEvent(**h, event="nap"))  # E: arg-type
     answer_with(node, keys.EXECUTOR_EVENT, hand, rx, lambda h: ExecutorEvent(**h, evnt="x"))  # E: call-arg
     answer_with(node, keys.TRACKER_FRAME, hand, rx, lambda h: frame)  # E: type-var
-    answer(node, keys.EXECUTOR_EVENT, hand, rx, event="hold")  # the untyped form, still taken
     for stream in keys.STREAMS:
         assert_type(stream, Stream[Message])
     node.reject("k", DecodeError(Rejection.UNKNOWN_POINT, "point 99"))

@@ -18,7 +18,7 @@ from schemas.messages import HandPrediction, ServiceConfig, ServiceStatus, Track
 from schemas.timing import FRAME_PERIOD_S
 from services.runtime import Node, Received, ServiceSettings, open_session
 from services.runtime.lineage import Lineage
-from services.runtime.service import answer, answer_with
+from services.runtime.service import answer_with
 from tests.conftest import unique_cell, wait_until
 
 pytestmark = pytest.mark.zenoh
@@ -363,7 +363,7 @@ def test_a_failing_handler_is_counted_and_the_service_goes_on(router: str, cell:
 
 def test_an_answer_is_built_from_its_frames_lineage_and_published(router: str, cell: str) -> None:
     """``answer_with`` publishes what ``build`` makes of the frame's header, on the cell's publisher
-    (seq 0, 1, ... per publisher); the untyped ``answer`` goes through it."""
+    (seq 0, 1, ... per publisher)."""
     with node("predictor", cell, router) as a, node("sub", cell, router) as b:
         got: list[HandPrediction] = []
         b.subscribe(keys.PREDICTOR_HAND, lambda m, _r: got.append(m))
@@ -378,10 +378,7 @@ def test_an_answer_is_built_from_its_frames_lineage_and_published(router: str, c
 
         wait_until(lambda: matching(a.cell_publisher(keys.PREDICTOR_HAND, cell)._pub), 5, "subscriber")
         sent = answer_with(a, keys.PREDICTOR_HAND, source, received, hand)
-        answer(
-            a, keys.PREDICTOR_HAND, source, received, model="cv", valid=True, mean=(1, 2, 3),
-            variance=(0, 0, 0), window_s=2.0, horizon_s=0.5, fit_ms=0.1,
-        )  # fmt: skip
+        answer_with(a, keys.PREDICTOR_HAND, source, received, hand)
         wait_until(lambda: (b.poll(0.01), len(got) == 2)[1], 10, "both answers")
         assert got[0] == sent
         assert (sent.cell, sent.seq, sent.frame_seq, sent.stamp) == (cell, 0, 7, source.stamp)
