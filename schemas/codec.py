@@ -230,6 +230,21 @@ def _path(loc: tuple[int | str, ...]) -> str:
     return out or "<root>"
 
 
+def _invalid(exc: ValidationError, model: type[BaseModel]) -> DecodeError:
+    """A validation failure as the ``DecodeError`` that names the field and the bad value."""
+    errors = exc.errors(include_url=False)
+    # NaN and infinity are refused by the models (allow_inf_nan=False): name them apart
+    non_finite = next((e for e in errors if e["type"] == "finite_number"), None)
+    if non_finite is not None:
+        where = _path(non_finite["loc"])
+        return DecodeError(Rejection.NON_FINITE, f"field {where} = {non_finite['input']!r}")
+    first = errors[0]
+    where = _path(first["loc"])
+    got = preview(first.get("input"))
+    detail = f"{model.__name__}.{where}: {first['msg']} (got {got}; {exc.error_count()} error(s))"
+    return DecodeError(Rejection.SCHEMA, detail)
+
+
 def decode(payload: bytes, model: type[M]) -> M:
     """Bytes → validated ``model`` instance, or ``DecodeError``."""
     caps = limits(model)
@@ -238,17 +253,28 @@ def decode(payload: bytes, model: type[M]) -> M:
     try:
         return model.model_validate(fields)
     except ValidationError as exc:
-        errors = exc.errors(include_url=False)
-        # NaN and infinity are refused by the models (allow_inf_nan=False): name them apart
-        non_finite = next((e for e in errors if e["type"] == "finite_number"), None)
-        if non_finite is not None:
-            where = _path(non_finite["loc"])
-            raise DecodeError(Rejection.NON_FINITE, f"field {where} = {non_finite['input']!r}") from None
-        first = errors[0]
-        where = _path(first["loc"])
-        got = preview(first.get("input"))
-        detail = f"{model.__name__}.{where}: {first['msg']} (got {got}; {exc.error_count()} error(s))"
-        raise DecodeError(Rejection.SCHEMA, detail) from None
+        raise _invalid(exc, model) from None
+
+
+JSON_ENCODING = "json"  # how recordings store messages (MCAP message encoding); the wire is msgpack
+
+
+def to_json(message: BaseModel) -> bytes:
+    """A message as JSON (the fields in model order): ``encode(decode_json(to_json(m), M))`` is
+    ``encode(m)``, byte for byte, so a recording in JSON replays the msgpack the run published."""
+    data: bytes = message.__pydantic_serializer__.to_json(message)
+    return data
+
+
+def decode_json(data: bytes, model: type[M]) -> M:
+    """JSON bytes → validated ``model`` instance, or ``DecodeError`` (the same reasons as ``decode``)."""
+    check_size(len(data), model)
+    try:
+        return model.model_validate_json(data)
+    except ValidationError as exc:
+        if any(e["type"] == "json_invalid" for e in exc.errors(include_url=False)):
+            raise DecodeError(Rejection.UNDECODABLE, f"not JSON: {_preview(data)}") from None
+        raise _invalid(exc, model) from None
 
 
 def encode_attachment(pub_wall: float) -> bytes:

@@ -187,6 +187,37 @@ def sessions_inspect(path: Path) -> None:
     typer.echo(json.dumps(info, indent=2))
 
 
+@sessions_app.command("convert")
+def sessions_convert(
+    paths: Annotated[list[Path], typer.Argument(help="MCAP sessions or recordings (msgpack or JSON).")],
+    out: Annotated[
+        Path | None, typer.Option(help="Write the converted files here (default: replace each in place).")
+    ] = None,
+) -> None:
+    """Rewrite recordings with JSON messages (what the recorder writes now, and every MCAP tool
+    reads): the same topics, times, order and metadata; replaying one publishes the same bytes."""
+    import os
+    import tempfile
+
+    from services.dataio.mcap_files import convert
+
+    for path in paths:
+        if out is not None:
+            target = out / path.name
+            out.mkdir(parents=True, exist_ok=True)
+            count = convert(path, target)
+        else:  # beside it, then moved over it: a failure leaves the original whole
+            fd, tmp = tempfile.mkstemp(suffix=".mcap", dir=path.parent)
+            os.close(fd)
+            try:
+                count = convert(path, tmp)
+                os.replace(tmp, path)
+            finally:
+                Path(tmp).unlink(missing_ok=True)
+            target = path
+        typer.echo(f"{path} -> {target}: {count} messages")
+
+
 @sessions_app.command("latency")
 def sessions_latency(
     recording: Path,

@@ -1,8 +1,13 @@
-"""MCAP files: one channel per key expression, msgpack payloads exactly as received.
+"""MCAP files: one channel per key expression, each message as JSON with its model's JSON Schema.
 
-Each channel's schema is the model's pydantic JSON Schema (``jsonschema`` encoding), so Foxglove
-or the ``mcap`` CLI can list and describe the streams. Used by the recorder (writing runs) and the
-tracker bridge and session tools (reading and writing recorded sessions).
+Every MCAP tool decodes them (Foxglove, Lichtblick, ``mcap cat --json``): ``json`` message
+encoding, the model's pydantic JSON Schema (``jsonschema`` encoding) as the channel's schema, zstd
+chunks unless the writer flushes per message. The wire stays msgpack, and the JSON is canonical
+(``schemas.codec.to_json``): reading a message back gives the msgpack bytes the run published,
+byte for byte (``RecordedMessage.payload``). A payload the recorder could not decode is kept raw,
+on a channel of its own (``raw/<key>``, encoding ``application/octet-stream``, no schema), so
+nothing received is lost. Files of before (``msgpack`` channels) still read the same.
+Used by the recorder (runs) and the tracker bridge and session tools (sessions).
 """
 
 from __future__ import annotations
@@ -18,19 +23,26 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from schemas.codec import JSON_ENCODING, DecodeError, decode, decode_json, encode, to_json
 from schemas.keys import parse_key
+from schemas.messages import Message as Payload
 
-MESSAGE_ENCODING = "msgpack"
+MESSAGE_ENCODING = JSON_ENCODING
+LEGACY_ENCODING = "msgpack"  # the payloads exactly as received: recordings made before JSON
+RAW_ENCODING = "application/octet-stream"  # bytes that did not decode, kept as they came
+RAW_PREFIX = "raw/"
 SCHEMA_ENCODING = "jsonschema"
 
 
 @dataclass(frozen=True)
 class RecordedMessage:
-    topic: str
-    payload: bytes
+    topic: str  # the key expression it came on (a raw one's too, without the raw/ prefix)
+    payload: bytes  # the msgpack bytes of the wire (a raw one: the bytes as they came)
     log_time_ns: int
     publish_time_ns: int
     schema_name: str
+    message_encoding: str = MESSAGE_ENCODING
+    raw: bool = False  # a payload the recorder could not decode
 
 
 class McapRecording:
@@ -56,9 +68,14 @@ class McapRecording:
         self.messages = 0
         self._closed = False
 
-    def _channel(self, topic: str) -> int:
-        channel = self._channels.get(topic)
+    def _channel(self, topic: str, raw: bool = False) -> int:
+        name_ = RAW_PREFIX + topic if raw else topic
+        channel = self._channels.get(name_)
         if channel is not None:
+            return channel
+        if raw:  # no schema: the bytes did not decode
+            channel = self._writer.register_channel(topic=name_, message_encoding=RAW_ENCODING, schema_id=0)
+            self._channels[name_] = channel
             return channel
         model = parse_key(topic).model
         name = model.schema_id() if model is not None else "unknown"  # type: ignore[attr-defined]
@@ -70,21 +87,35 @@ class McapRecording:
         channel = self._writer.register_channel(
             topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema
         )
-        self._channels[topic] = channel
+        self._channels[name_] = channel
         return channel
 
-    def write(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
-        channel = self._channel(topic)
+    def _add(
+        self, channel: int, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None
+    ) -> None:
         seq = self._sequence.get(topic, 0)
         self._sequence[topic] = seq + 1
         self._writer.add_message(
             channel_id=channel,
             log_time=log_time_ns,
-            data=payload,
+            data=data,
             publish_time=publish_time_ns if publish_time_ns is not None else log_time_ns,
             sequence=seq,
         )
         self.messages += 1
+
+    def write(
+        self, topic: str, message: Payload, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
+        """``message`` (one that came on ``topic``) as its JSON."""
+        self._add(self._channel(topic), topic, to_json(message), log_time_ns, publish_time_ns)
+
+    def write_raw(
+        self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
+        """Bytes that came on ``topic`` and did not decode, as they came (channel ``raw/<topic>``)."""
+        raw = RAW_PREFIX + topic
+        self._add(self._channel(topic, raw=True), raw, payload, log_time_ns, publish_time_ns)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, data)
@@ -102,29 +133,53 @@ class McapRecording:
             self._file.close()
 
 
-def read_messages(path: Path | str, topics: tuple[str, ...] | None = None) -> Iterator[RecordedMessage]:
-    """Messages in file (= arrival) order; a file whose writer was killed yields what it holds."""
+def _wire(channel: Channel, data: bytes) -> bytes:
+    """The msgpack bytes of a stored message (JSON re-encoded canonically, msgpack as stored)."""
+    if channel.message_encoding != MESSAGE_ENCODING:
+        return data
+    model = parse_key(channel.topic).model
+    if model is None:
+        raise DecodeError("unknown_key", f"no stream is published on key {channel.topic}")
+    return encode(decode_json(data, model))
+
+
+def read_messages(
+    path: Path | str, topics: tuple[str, ...] | None = None, *, raw: bool = False
+) -> Iterator[RecordedMessage]:
+    """Messages in file (= arrival) order, each with the msgpack bytes of the wire; ``raw``: the
+    payloads kept raw too (flagged). A file whose writer was killed yields what it holds; a stored
+    message that does not decode is a ``ValueError`` naming its position."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     with open(path, "rb") as f:
         try:
-            for record in StreamReader(f, skip_magic=False).records:
+            for index, record in enumerate(StreamReader(f, skip_magic=False).records):
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
                     channels[record.id] = record
                 elif isinstance(record, Message):
                     channel = channels[record.channel_id]
-                    if topics is not None and channel.topic not in topics:
+                    is_raw = channel.message_encoding == RAW_ENCODING
+                    topic = channel.topic.removeprefix(RAW_PREFIX) if is_raw else channel.topic
+                    if (is_raw and not raw) or (topics is not None and topic not in topics):
                         continue
                     schema = schemas.get(channel.schema_id)
+                    try:
+                        payload = record.data if is_raw else _wire(channel, record.data)
+                    except DecodeError as err:
+                        raise ValueError(f"{path}: record {index} on {channel.topic}: {err}") from None
                     yield RecordedMessage(
-                        topic=channel.topic,
-                        payload=record.data,
+                        topic=topic,
+                        payload=payload,
                         log_time_ns=record.log_time,
                         publish_time_ns=record.publish_time,
                         schema_name=schema.name if schema else "",
+                        message_encoding=channel.message_encoding,
+                        raw=is_raw,
                     )
+        except ValueError:
+            raise
         except Exception as exc:
             if not _is_truncation(exc):
                 raise
@@ -145,6 +200,34 @@ def read_metadata(path: Path | str) -> dict[str, dict[str, str]]:
 
 def describe(path: Path | str) -> dict[str, Any]:
     counts: dict[str, int] = {}
-    for m in read_messages(path):
-        counts[m.topic] = counts.get(m.topic, 0) + 1
-    return {"path": str(path), "channels": counts}
+    encodings: dict[str, str] = {}
+    for m in read_messages(path, raw=True):
+        topic = RAW_PREFIX + m.topic if m.raw else m.topic
+        counts[topic] = counts.get(topic, 0) + 1
+        encodings[topic] = m.message_encoding
+    return {"path": str(path), "channels": counts, "encodings": encodings}
+
+
+def convert(source: Path | str, target: Path | str) -> int:
+    """A recording rewritten with JSON messages (as the recorder writes them now): the same
+    topics, times, order and metadata; payloads kept raw stay raw. Returns the messages written."""
+    source, target = Path(source), Path(target)
+    if source.resolve() == target.resolve():
+        raise ValueError(f"{source}: write the converted file elsewhere, then move it")
+    recording = McapRecording(target)
+    try:
+        for name, data in read_metadata(source).items():
+            recording.add_metadata(name, data)
+        for m in read_messages(source, raw=True):
+            if m.raw:
+                recording.write_raw(m.topic, m.payload, m.log_time_ns, m.publish_time_ns)
+                continue
+            model = parse_key(m.topic).model
+            if model is None:
+                raise ValueError(f"{source}: no stream is published on key {m.topic}")
+            message = decode(m.payload, model)
+            assert isinstance(message, Payload)  # every stream's model is a Message
+            recording.write(m.topic, message, m.log_time_ns, m.publish_time_ns)
+    finally:
+        recording.close()
+    return recording.messages

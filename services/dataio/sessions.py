@@ -78,7 +78,7 @@ def write_session(
             source=trial.source,
         )
         start = TrialInfo(seq=trial_seq, stamp=start_stamp, frame_seq=seq, phase="start", **info)
-        rec.write(trial_key, encode(start), _ns(start_stamp))
+        rec.write(trial_key, start, _ns(start_stamp))
         trial_seq += 1
         stamp = start_stamp
         for sample in trial.samples:
@@ -86,12 +86,12 @@ def write_session(
             frame = frame_from_sample(
                 sample, cell=cell, seq=seq, session=session_id, trial=index, stamp=stamp
             )
-            rec.write(frame_key, encode(frame), _ns(stamp))
+            rec.write(frame_key, frame, _ns(stamp))
             seq += 1
         end = TrialInfo(
             seq=trial_seq, stamp=stamp, frame_seq=seq - 1, phase="end", frames=len(trial.samples), **info
         )
-        rec.write(trial_key, encode(end), _ns(stamp))
+        rec.write(trial_key, end, _ns(stamp))
         trial_seq += 1
         clock = stamp + FRAME_PERIOD_S
     rec.add_metadata("session", {"id": session_id, "cell": cell, **(metadata or {})})

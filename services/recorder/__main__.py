@@ -1,7 +1,9 @@
 """Recorder service: everything on ``hri/**`` into one MCAP per run, a summary per trial.
 
-Payloads are written exactly as received (one channel per key expression, the model's JSON
-Schema as channel schema); by default each message is flushed to the OS as it is written
+Every message is written as its canonical JSON (one channel per key expression, the model's JSON
+Schema as channel schema: every MCAP tool decodes it, and reading it back gives the msgpack bytes
+received); a payload received but not decoded or refused is kept raw on ``raw/<key>``. By
+default each message is flushed to the OS as it is written
 (``flush_s = 0``), so a killed recorder leaves a readable file with everything it received
 (a bulk replay sets ``flush_s`` to close a chunk only that often). Each trial's end publishes
 a ``TrialSummary`` with the trial's metrics (``metrics.py``) on ``hri/<cell>/recorder/trial``, appends it to
@@ -69,9 +71,9 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     }
 
     def on_message(message: Message, received: Received) -> None:
-        recording.write(
+        recording.write(  # as JSON: what every MCAP tool reads (the msgpack comes back on reading)
             received.key,
-            received.payload,
+            message,
             round(received.recv_wall * 1e9),
             round(received.pub_wall * 1e9) if received.pub_wall is not None else None,
         )
@@ -92,8 +94,12 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
                 now=received.recv_wall,
             )
 
-    def on_reject(key: str, err: DecodeError) -> None:
+    def on_reject(key: str, err: DecodeError, payload: bytes) -> None:
         core.on_rejected(keys.parse_key(key).cell, err.reason)
+        if payload:  # received but not decoded (or refused): kept raw, so nothing received is lost
+            recording.write_raw(key, payload, time.time_ns())
+            if settings.flush_s == 0:
+                recording.flush()
 
     def publish(book: TrialBook) -> None:
         fields = core.summary_fields(book, keys.TRACKER_FRAME.suffix)

@@ -194,7 +194,9 @@ class Node:
         self.fallbacks = 0
         self.deadline_misses = 0
         self.status_extra: Callable[[], dict[str, float | int | str]] = dict
-        self.on_reject: Callable[[str, DecodeError], None] | None = None
+        # a dropped input: its key, why, and its bytes if they were copied out of Zenoh (b"" if not:
+        # too large, or over the cell limit, are refused before a byte is copied)
+        self.on_reject: Callable[[str, DecodeError, bytes], None] | None = None
         self._at_close: list[Callable[[], None]] = []
         self._inbox: queue.SimpleQueue[tuple[Callable[[zenoh.Sample, float], None], zenoh.Sample, float]] = (
             queue.SimpleQueue()
@@ -411,7 +413,7 @@ class Node:
                     raise judged.error()
                 restarted = judged.restarted
         except DecodeError as err:
-            self.reject(key, err)
+            self.reject(key, err, payload)
             return
         self.messages_in[suffix] += 1
         attachment = sample.attachment
@@ -432,10 +434,11 @@ class Node:
 
     # -- bad input ----------------------------------------------------------------------------
 
-    def reject(self, key: str, err: DecodeError) -> None:
-        """Count and log (once per burst per key and reason) a dropped input."""
+    def reject(self, key: str, err: DecodeError, payload: bytes = b"") -> None:
+        """Count and log (once per burst per key and reason) a dropped input (``payload``: its
+        bytes, if they were copied)."""
         if self.on_reject is not None:
-            self.on_reject(key, err)
+            self.on_reject(key, err, payload)
         # a peer publishing under ever new keys (hri/** takes any) must not grow the counters, the
         # burst log state and the status reply without bound
         counted = key

@@ -19,6 +19,7 @@ from services.dataio.samples import TrackerSample
 from services.dataio.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from services.stack import REPO, Stack
 from tests.conftest import processes, wait_until
+from tests.mcap_check import validate_with_mcap_alone
 
 pytestmark = pytest.mark.integration
 ZENOH_CLI = str(Path(sys.executable).with_name("zenoh"))
@@ -63,9 +64,18 @@ def test_accelerated_replay_records_every_frame_once_in_order_byte_identical(
         print(f"\nacked replay: {done.group(0)}")
 
     recorded = list(read_messages(recording))
+    # every message as any MCAP tool reads it: JSON valid against its channel's schema, as many as
+    # were published (one per frame on each per-frame stream, two trial messages and a summary each)
+    counts = validate_with_mcap_alone(recording)
+    n, trials = len(session.frames), len(session.trials)
+    assert sum(counts.values()) == len(recorded)
+    for stream, expected in (
+        (keys.TRACKER_FRAME, n), (keys.PREDICTOR_HAND, n), (keys.SELECTOR_TARGET, n),
+        (keys.EXECUTOR_STATE, n), (keys.TRACKER_TRIAL, 2 * trials), (keys.RECORDER_TRIAL, trials),
+    ):  # fmt: skip
+        assert counts[stream.key("cell0")] == expected, (stream.suffix, counts)
     frames = [m.payload for m in recorded if m.topic == keys.TRACKER_FRAME.key("cell0")]
     assert frames == [e.payload for e in session.events if e.message in session.frames]
-    n = len(session.frames)
     for stream, model in (
         (keys.PREDICTOR_HAND, HandPrediction),
         (keys.SELECTOR_TARGET, TargetDecision),
@@ -159,6 +169,11 @@ def test_live_stack_decodes_in_the_zenoh_cli_and_survives_garbage(tmp_path: Path
         } <= seen, seen
         garbage = [line for line in lines if "error" in line]
         assert len(garbage) >= 3 and all(g["error"].startswith("undecodable") for g in garbage), garbage
+        assert procs.stop("recorder") == 0
+        kept = [m for m in read_messages(tmp_path / "run.mcap", raw=True) if m.raw]  # nothing received lost
+        assert len(kept) >= 3 and {(m.topic, m.payload) for m in kept} == {
+            ("hri/cell0/tracker/frame", b"garbage")
+        }
 
         # the rate holds (2 x 34 Hz) and the predictor kept up: no frame left far behind its time,
         # and only a few more than a period late (the CLI's sessions start beside it on 2 cores)

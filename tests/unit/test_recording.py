@@ -17,17 +17,19 @@ pytestmark = pytest.mark.unit
 TOPIC = keys.TRACKER_FRAME.key("cell0")
 
 
-def payload(seq: int) -> bytes:
-    return encode(
-        TrackerFrame(
-            cell="cell0", seq=seq, frame_seq=seq, stamp=seq / 34, session="s", trial=0, hand=(0, 0, 0)
-        )
+def frame(seq: int) -> TrackerFrame:
+    return TrackerFrame(
+        cell="cell0", seq=seq, frame_seq=seq, stamp=seq / 34, session="s", trial=0, hand=(0, 0, 0)
     )
+
+
+def payload(seq: int) -> bytes:
+    return encode(frame(seq))
 
 
 def write(recording: McapRecording, n: int, flush: bool) -> None:
     for seq in range(n):
-        recording.write(TOPIC, payload(seq), log_time_ns=1_000 + seq, publish_time_ns=900 + seq)
+        recording.write(TOPIC, frame(seq), log_time_ns=1_000 + seq, publish_time_ns=900 + seq)
         if flush:
             recording.flush()
 

@@ -76,7 +76,7 @@ def test_regeneration_check_sees_a_changed_value(tmp_path: Path) -> None:
     rewritten = tmp_path / "moved.mcap"
     recording = McapRecording(rewritten)
     for event, m in zip(events, read_messages(bundled), strict=True):
-        recording.write(m.topic, event.payload, m.log_time_ns)
+        recording.write(m.topic, event.message, m.log_time_ns)
     recording.close()
     found = first_difference(_decoded(rewritten), _decoded(bundled))
     assert found is not None and ".hand[0]" in found, found
