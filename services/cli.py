@@ -413,6 +413,19 @@ def eval_cmd(
         raise typer.Exit(1)
 
 
+@app.command("export")
+def export_cmd(
+    recording: Annotated[Path, typer.Argument(help="A recording or session (MCAP).")],
+    parquet: Annotated[Path, typer.Option("--parquet", help="Folder for one parquet file per stream.")],
+) -> None:
+    """A recording as tables: one parquet file per stream, one row per message, typed columns
+    (``services.dataio.tables.read_tables`` gives the same as polars dataframes)."""
+    from services.dataio.tables import export_parquet
+
+    for stream, path in export_parquet(recording, parquet).items():
+        typer.echo(f"{stream}: {path}")
+
+
 @app.command("library")
 def library_cmd(
     scene: Annotated[Path | None, typer.Option(help="Scene TOML (default: the bundled cockpit).")] = None,
