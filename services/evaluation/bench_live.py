@@ -21,7 +21,7 @@ from schemas.keys import TRACKER_FRAME, parse_key
 from schemas.messages import Message, RobotState, TargetDecision, TrialInfo
 from services.dataio.mcap_files import read_messages
 from services.dataio.sessions import SESSIONS_DIR, load_session
-from services.evaluation.procstat import rss_mb
+from services.evaluation.procstat import cpu_seconds, rss_mb
 from services.recorder.latency import hop_latencies, summarise
 from services.stack import Stack, free_endpoint
 
@@ -116,6 +116,7 @@ def bench_latency(seconds: float, model: str = "egp", session: Path | None = Non
             time.sleep(0.5)
         stack.stop("bridge")
         time.sleep(1.0)  # the last frames' answers reach the recorder
+        recorder_cpu_s = cpu_seconds(stack.procs["recorder"].pid)
         stack.stop("recorder")
         messages: list[Message] = []
         frames = 0
@@ -137,6 +138,9 @@ def bench_latency(seconds: float, model: str = "egp", session: Path | None = Non
             ),
             "fallbacks": dict(Counter(d.fallback_reason for d in decisions if d.fallback)),
             "hops": {k: {n: v[n] for n in ("p50_ms", "p99_ms", "max_ms")} for k, v in hops.items()},
+            # what recording costs: the recorder's CPU over the run, the file's size per minute
+            "recorder_cpu_s": recorder_cpu_s,
+            "recording_mb_per_min": recording.stat().st_size / 1e6 / (seconds / 60.0),
             "clock": "time.time() in each process, one machine: frame published (bridge), prediction "
             "received/published (predictor), decision published (selector), state received/published "
             "(executor)",
