@@ -16,7 +16,7 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
@@ -27,10 +27,14 @@ from schemas.codec import JSON_ENCODING, DecodeError, decode, decode_json, encod
 from schemas.keys import parse_key
 from schemas.messages import Message as Payload
 
+if TYPE_CHECKING:
+    from foxglove.messages import FrameTransforms, SceneUpdate
+
 MESSAGE_ENCODING = JSON_ENCODING
 LEGACY_ENCODING = "msgpack"  # the payloads exactly as received: recordings made before JSON
 RAW_ENCODING = "application/octet-stream"  # bytes that did not decode, kept as they came
 RAW_PREFIX = "raw/"
+FOXGLOVE_ENCODING = "protobuf"  # the 3D scene's channels (Foxglove's well-known types), not our streams
 SCHEMA_ENCODING = "jsonschema"
 
 
@@ -117,6 +121,24 @@ class McapRecording:
         raw = RAW_PREFIX + topic
         self._add(self._channel(topic, raw=True), raw, payload, log_time_ns, publish_time_ns)
 
+    def write_foxglove(self, topic: str, message: SceneUpdate | FrameTransforms, log_time_ns: int) -> None:
+        """A Foxglove well-known message (a 3D scene, frame transforms): protobuf, with the schema
+        the ``foxglove-sdk`` package gives it, so Foxglove's panels show it."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            schema_info = message.get_schema()
+            schema = self._schemas.get(schema_info.name)
+            if schema is None:
+                schema = self._writer.register_schema(
+                    name=schema_info.name, encoding=schema_info.encoding, data=schema_info.data
+                )
+                self._schemas[schema_info.name] = schema
+            channel = self._writer.register_channel(
+                topic=topic, message_encoding=FOXGLOVE_ENCODING, schema_id=schema
+            )
+            self._channels[topic] = channel
+        self._add(channel, topic, message.encode(), log_time_ns, None)
+
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, data)
 
@@ -160,6 +182,8 @@ def read_messages(
                     channels[record.id] = record
                 elif isinstance(record, Message):
                     channel = channels[record.channel_id]
+                    if channel.message_encoding == FOXGLOVE_ENCODING:
+                        continue  # the 3D scene drawn from the streams (read it with mcap or Foxglove)
                     is_raw = channel.message_encoding == RAW_ENCODING
                     topic = channel.topic.removeprefix(RAW_PREFIX) if is_raw else channel.topic
                     if (is_raw and not raw) or (topics is not None and topic not in topics):

@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 
 from schemas.scene import Scene
-from services.executor import ur5
 from services.executor.files import write_atomically
 from services.executor.robot import (
     CONTROL_HZ,
@@ -40,6 +39,7 @@ from services.executor.robot import (
     point_configurations,
     presentation_pose,
 )
+from services.kinematics import ur5
 
 LIBRARY_VERSION = 4  # 4: each segment's route (the safe points it passes through) is kept
 DEFAULT_CACHE = Path(__file__).resolve().parents[2] / "run" / "cache"  # not in git; one build per clone

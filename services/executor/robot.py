@@ -18,8 +18,8 @@ from typing import Protocol
 import numpy as np
 
 from schemas.scene import Scene
-from services.executor import ur5
 from services.executor.world import World, WorldPool, base_transform, connect
+from services.kinematics import ur5
 
 CONTROL_HZ = 125.0  # the UR5's control rate
 HOME_Q = np.array([0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0])

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from schemas.scene import Scene
-from services.executor import ur5
 from services.executor.library import Library, Limits, Segment, online_segment, plan, zone_speed
 from services.executor.robot import CONTROL_HZ, ClearanceBound, RobotInterface, SimUR5
 from services.executor.world import SHARED
+from services.kinematics import ur5
 
 PERIOD_S = 1.0 / CONTROL_HZ
 # servoJ's (speed, acceleration, time, lookahead_time, gain) as ur_rtde takes them; UR ignores speed

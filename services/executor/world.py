@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from schemas.scene import Scene
-from services.executor import ur5
+from services.kinematics import ur5
 
 _URDF_DIR = tempfile.TemporaryDirectory(prefix="hapticflow-ur5-")  # removed at exit
 

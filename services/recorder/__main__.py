@@ -38,6 +38,7 @@ from services.dataio.mcap_files import McapRecording
 from services.recorder.chores import Chores
 from services.recorder.core import RecorderCore, TrialBook
 from services.recorder.report import RunTotals, trial_line
+from services.recorder.scene import SceneWriter
 from services.recorder.seqbook import SeqBook
 from services.recorder.settings import RecorderSettings
 from services.runtime import Node, Received
@@ -55,6 +56,7 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     core = RecorderCore()
     seqs = SeqBook(max_keys=8 * settings.max_cells)  # a cell's streams, and room to spare
     scene = load_scene(settings.scene)
+    scene3d = SceneWriter(scene) if settings.scene_3d else None
     interaction = {p.id: p.position for p in scene.interaction}
     safe_ids = frozenset(p.id for p in scene.safe)
     trials_path = path.with_name(path.name + ".trials.jsonl")
@@ -71,12 +73,16 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
     }
 
     def on_message(message: Message, received: Received) -> None:
+        log_ns = round(received.recv_wall * 1e9)
         recording.write(  # as JSON: what every MCAP tool reads (the msgpack comes back on reading)
             received.key,
             message,
-            round(received.recv_wall * 1e9),
+            log_ns,
             round(received.pub_wall * 1e9) if received.pub_wall is not None else None,
         )
+        if scene3d is not None:  # the cell drawn, beside the data
+            for topic, drawn in scene3d.messages(message, log_ns):
+                recording.write_foxglove(topic, drawn, log_ns)
         if settings.flush_s == 0:
             recording.flush()
         suffix = keys.parse_key(received.key).suffix
@@ -129,6 +135,8 @@ def build(node: Node, settings: RecorderSettings) -> Callable[[], None] | None:
 
     def forget(cell: str) -> None:  # idle for idle_cell_s: the node let it go (and logs how many)
         core.forget(cell)  # an open trial with it counts as expired
+        if scene3d is not None:
+            scene3d.forget(cell)
         chores.freed = True
 
     def expire(now: float) -> None:

@@ -29,6 +29,11 @@ class RecorderSettings(ServiceSettings):
         description="An open trial with no frame for this long is closed as expired (counted, freed).",
     )
     scene: Path = DEFAULT_SCENE
+    scene_3d: bool = Field(
+        default=True,
+        description="Write the cell as a 3D scene beside the data (Foxglove's SceneUpdate and"
+        " FrameTransforms on scene/<cell>/...), for Foxglove's 3D panel.",
+    )
 
     def recording_path(self, cell: str, now: datetime) -> Path:
         """The file to write: ``out_file``, else a new timestamped one in ``out_dir``."""

@@ -15,9 +15,9 @@ from schemas import keys
 from schemas.codec import decode
 from schemas.messages import TrackerFrame
 from services.dataio.mcap_files import read_messages
-from services.executor import ur5
 from services.executor.library import Limits
 from services.executor.ur5_arm import STOP_DECEL_RAD_S2
+from services.kinematics import ur5
 from services.stack import free_endpoint
 from tests.conftest import wait_until
 from tests.faults.helpers import FRAME_S, SERVICES, Supervised, Watcher

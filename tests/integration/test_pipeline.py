@@ -68,12 +68,19 @@ def test_accelerated_replay_records_every_frame_once_in_order_byte_identical(
     # were published (one per frame on each per-frame stream, two trial messages and a summary each)
     counts = validate_with_mcap_alone(recording)
     n, trials = len(session.frames), len(session.trials)
-    assert sum(counts.values()) == len(recorded)
+    assert sum(c for topic, c in counts.items() if not topic.startswith("scene/")) == len(recorded)
     for stream, expected in (
         (keys.TRACKER_FRAME, n), (keys.PREDICTOR_HAND, n), (keys.SELECTOR_TARGET, n),
         (keys.EXECUTOR_STATE, n), (keys.TRACKER_TRIAL, 2 * trials), (keys.RECORDER_TRIAL, trials),
     ):  # fmt: skip
         assert counts[stream.key("cell0")] == expected, (stream.suffix, counts)
+    # and the cell as a 3D scene beside them: the hand per frame, the arm per state, the target per
+    # decision, the prediction per valid one, what does not move once
+    valid = sum(
+        decode(m.payload, HandPrediction).valid for m in recorded if m.topic.endswith("predictor/hand")
+    )
+    scene = {t.removeprefix("scene/cell0/"): c for t, c in counts.items() if t.startswith("scene/cell0/")}
+    assert scene == {"static": 1, "hand": n, "tf": n, "target": n, "prediction": valid}, scene
     frames = [m.payload for m in recorded if m.topic == keys.TRACKER_FRAME.key("cell0")]
     assert frames == [e.payload for e in session.events if e.message in session.frames]
     for stream, model in (

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from schemas.scene import load_scene
-from services.executor import ur5
 from services.executor.library import Library, Limits, load_or_build, peak_tcp_speed, robot_side
 from services.executor.robot import SimUR5
+from services.kinematics import ur5
 from services.stack import REPO
 
 pytestmark = pytest.mark.unit

@@ -14,8 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from schemas.scene import load_scene
-from services.executor import ur5
 from services.executor.robot import HOME_Q, SimUR5, point_configurations
+from services.kinematics import ur5
 
 pytestmark = pytest.mark.unit
 SCENE = load_scene()
