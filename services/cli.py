@@ -426,6 +426,24 @@ def export_cmd(
         typer.echo(f"{stream}: {path}")
 
 
+@app.command("foxglove-layout")
+def foxglove_layout_cmd(
+    out: Annotated[Path, typer.Option(help="Layout file to write.")] = Path(
+        "deploy/foxglove/hapticflow.json"
+    ),
+    cell: Annotated[str, typer.Option(help="The cell it shows.")] = "cell0",
+) -> None:
+    """A Foxglove layout (foxglove-sdk's layout API): the 3D panel on the recorder's scene and plots
+    of clearance, decided point and hand height; import it in Foxglove with a recording open."""
+    import json
+
+    from services.tools.foxglove_layout import layout
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(json.loads(layout(cell).to_json()), indent=2) + "\n")
+    typer.echo(f"wrote {out}")
+
+
 @app.command("library")
 def library_cmd(
     scene: Annotated[Path | None, typer.Option(help="Scene TOML (default: the bundled cockpit).")] = None,
