@@ -633,6 +633,23 @@ def report_eval(
     typer.echo(f"report: {render_report(out)}")
 
 
+@report_app.command("compare-trials")
+def report_compare_trials(
+    before: Annotated[Path, typer.Argument(help="An evaluation's trials (eval --json).")],
+    after: Annotated[Path, typer.Argument(help="Another one's.")],
+) -> None:
+    """Whether two evaluations give the same trials: every field but latency, exactly (exit 1 if not)."""
+    from services.evaluation.command import compare_trials
+
+    a, b = (json.loads(p.read_text())["trials"] for p in (before, after))
+    differ = compare_trials(a, b)
+    typer.echo(f"{len(a)} and {len(b)} trials; {len(differ)} differ (every field but latency, exactly)")
+    for line in differ[:20]:
+        typer.echo(f"- {line}")
+    if differ:
+        raise typer.Exit(1)
+
+
 @report_app.command("readme")
 def report_readme(
     check: Annotated[

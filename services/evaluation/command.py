@@ -83,6 +83,29 @@ def compare(pipeline: dict[str, TrialMetrics | None], inproc: dict[str, TrialMet
     return differ
 
 
+TRIAL_KEY = ("session", "trial", "strategy", "executor_mode")
+
+
+def compare_trials(before: Sequence[dict[str, Any]], after: Sequence[dict[str, Any]]) -> list[str]:
+    """Two evaluations' trial records (``--json``'s ``trials``) against each other, trial by trial:
+    every field but latency (the processes' own clocks) equal, or the first that differs per trial."""
+
+    def keyed(records: Sequence[dict[str, Any]]) -> dict[tuple[Any, ...], dict[str, Any]]:
+        return {
+            tuple(r[k] for k in TRIAL_KEY): {k: v for k, v in r.items() if k != "latency"} for r in records
+        }
+
+    a, b = keyed(before), keyed(after)
+    differ = [
+        f"{key}: only in {'the first' if key in a else 'the second'}" for key in sorted(a.keys() ^ b.keys())
+    ]
+    for key in sorted(a.keys() & b.keys()):
+        if a[key] != b[key]:
+            field = next(k for k in a[key].keys() | b[key].keys() if a[key].get(k) != b[key].get(k))
+            differ.append(f"{key}: {field} {a[key].get(field)!r} vs {b[key].get(field)!r}")
+    return differ
+
+
 def load_sessions(paths: Sequence[Path], cache: Path) -> list[SessionFile]:
     return [load_any_session(p, cache) for p in (paths or bundled_sessions())]
 

@@ -131,3 +131,17 @@ def test_plan_file_round_trip(tmp_path: Path, session: SessionFile) -> None:
     plan = build_plan([session], ["STA"], ["complete"])
     path = write_plan(plan, tmp_path / "plan.json")
     assert ReplayPlan.model_validate_json(path.read_text()) == plan
+
+
+def test_two_evaluations_compare_trial_by_trial_on_every_field_but_latency() -> None:
+    from services.evaluation.command import compare_trials
+
+    trial = {"session": "s", "trial": 0, "strategy": "STA", "executor_mode": "complete", "Tr": 9.5,
+             "latency": {"end_to_end": 1.0}}  # fmt: skip
+    other = {**trial, "trial": 1}
+    assert compare_trials([trial, other], [{**other, "latency": {}}, {**trial, "latency": {}}]) == []
+    differ = compare_trials([trial, other], [{**trial, "Tr": 9.6}])
+    assert differ == [
+        "('s', 1, 'STA', 'complete'): only in the first",
+        "('s', 0, 'STA', 'complete'): Tr 9.5 vs 9.6",
+    ]
