@@ -23,7 +23,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from schemas.codec import JSON_ENCODING, DecodeError, decode, decode_json, encode, to_json
+from schemas.codec import JSON_ENCODING, DecodeError, Rejection, decode, decode_json, encode, to_json
 from schemas.keys import parse_key
 from schemas.messages import Message as Payload
 
@@ -161,7 +161,7 @@ def _wire(channel: Channel, data: bytes) -> bytes:
         return data
     model = parse_key(channel.topic).model
     if model is None:
-        raise DecodeError("unknown_key", f"no stream is published on key {channel.topic}")
+        raise DecodeError(Rejection.UNKNOWN_KEY, f"no stream is published on key {channel.topic}")
     return encode(decode_json(data, model))
 
 

@@ -41,21 +41,19 @@ class Column:
     value: Callable[[Any], Any]  # the column's value from the message
 
 
-def _strip(annotation: Any) -> tuple[Any, bool]:
-    """The annotation without ``Annotated`` and ``None``; whether it was optional."""
-    optional = False
+def _strip(annotation: Any) -> Any:
+    """The annotation without ``Annotated`` and ``None`` (a missing value is a null either way)."""
     while True:
         origin = typing.get_origin(annotation)
         if origin is typing.Annotated:
             annotation = typing.get_args(annotation)[0]
         elif origin in (typing.Union, types.UnionType):
             args = [a for a in typing.get_args(annotation) if a is not type(None)]
-            optional = optional or len(args) < len(typing.get_args(annotation))
             if len(args) != 1:
-                return annotation, optional
+                return annotation
             annotation = args[0]
         else:
-            return annotation, optional
+            return annotation
 
 
 def _scalar(annotation: Any) -> pl.DataType | None:
@@ -114,16 +112,14 @@ def columns(model: type[BaseModel], prefix: str = "", parent: Callable[[Any], An
     """The typed columns of ``model``'s fields, nested models flattened under their field's name."""
     out: list[Column] = []
     for name, field in model.model_fields.items():
-        annotation, _optional = _strip(field.annotation)
+        annotation = _strip(field.annotation)
         column, get = f"{prefix}{name}", _get(parent, name)
         scalar = _scalar(annotation)
         origin, args = typing.get_origin(annotation), typing.get_args(annotation)
         fixed = origin is tuple and len(args) in AXES and Ellipsis not in args
-        kinds = {_scalar(_strip(a)[0]) for a in args} if fixed else set()
+        kinds = {_scalar(_strip(a)) for a in args} if fixed else set()
         each = (
-            _scalar(_strip(args[0])[0])
-            if origin is tuple and len(args) == 2 and args[1] is Ellipsis
-            else None
+            _scalar(_strip(args[0])) if origin is tuple and len(args) == 2 and args[1] is Ellipsis else None
         )
         if scalar is not None:
             out.append(Column(column, scalar, get))

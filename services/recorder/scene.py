@@ -135,6 +135,7 @@ class SceneWriter:
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
         self._cells: dict[str, _Cell] = {}
+        self._points = {p.id: p for p in scene.points}  # a decision's point, looked up per frame
         yaw = scene.robot.yaw_rad
         self._base = np.eye(4)
         self._base[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
@@ -157,7 +158,7 @@ class SceneWriter:
         elif isinstance(message, HandPrediction) and message.valid:
             out.append((prefix + "prediction", self._prediction(message, ns)))
         elif isinstance(message, TargetDecision):
-            point = next((p for p in self.scene.points if p.id == message.point), None)
+            point = self._points.get(message.point)
             if point is not None:
                 color = _color(0.1, 0.9, 0.3) if point.kind == "safe" else _color(1.0, 0.5, 0.0)
                 marker = _sphere(point.position, (2 * POINT_M,) * 3, color)

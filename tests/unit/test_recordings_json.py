@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from schemas import keys
-from schemas.codec import decode, encode
+from schemas.codec import decode, encode, to_json
 from services.dataio.mcap_files import (
     RAW_ENCODING,
     McapRecording,
@@ -61,9 +61,12 @@ def test_every_bundled_session_is_json_every_mcap_tool_decodes() -> None:
 
 def test_json_is_canonical_it_reads_back_as_the_msgpack_the_run_published() -> None:
     for path in bundled_sessions():
-        for m in read_messages(path):
+        with open(path, "rb") as f:
+            stored = [message.data for _, _, message in make_reader(f).iter_messages(log_time_order=False)]
+        for m, data in zip(read_messages(path), stored, strict=True):
             model = keys.parse_key(m.topic).model
             assert model is not None and encode(decode(m.payload, model)) == m.payload
+            assert to_json(decode(m.payload, model)) == data  # the stored JSON is the wire's, both ways
 
 
 def test_a_converted_msgpack_session_replays_the_original_bytes(tmp_path: Path) -> None:
