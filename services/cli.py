@@ -426,6 +426,64 @@ def export_cmd(
         typer.echo(f"{stream}: {path}")
 
 
+@app.command("view")
+def view_cmd(
+    recording: Annotated[
+        Path | None,
+        typer.Argument(help="A run's recording, or a bare session (shown through the services' cores)."),
+    ] = None,
+    connect: Annotated[
+        str | None, typer.Option(help="Live (no RECORDING): the router endpoint (default: the profile's).")
+    ] = None,
+    zenoh_profile: Annotated[
+        str, typer.Option("--zenoh", help="Live: Zenoh profile, or an identity's json5 (secure profile).")
+    ] = "client",
+    save: Annotated[Path | None, typer.Option(help="Write the view to this .rrd file, headless.")] = None,
+    viewer: Annotated[
+        str | None, typer.Option(help="Send to a running Rerun viewer (rerun+http://HOST:9876/proxy).")
+    ] = None,
+    web: Annotated[bool, typer.Option(help="Serve Rerun's web viewer (port 9090) instead.")] = False,
+    seconds: Annotated[float | None, typer.Option(help="Live: stop after this long.")] = None,
+    scene: Annotated[Path | None, typer.Option(help="Scene TOML (default: the bundled cockpit).")] = None,
+    strategy: Annotated[str, typer.Option(help="A bare session: the selector's strategy.")] = "STD",
+) -> None:
+    """The cell in Rerun: the UR5 from its URDF posed by every robot state, the hand and its trail,
+    the prediction with its 2-sigma ellipsoid, the goal belief, the target, the safe points and the
+    person; clearance, decisions and per-hop latency on the session's timeline. One tab per cell.
+    Without --save/--viewer/--web it spawns the native viewer."""
+    import tempfile
+
+    from schemas.scene import DEFAULT_SCENE, load_scene
+    from services.viewer.sinks import Sink
+    from services.viewer.view import View
+
+    if recording is not None and connect is not None:
+        raise typer.BadParameter("give a RECORDING or --connect (live), not both")
+    rec, where = Sink(save, viewer, web).open()
+    typer.echo(where, err=True)
+    with tempfile.TemporaryDirectory(prefix="hapticflow-view-") as urdf_dir:
+        view = View(rec, load_scene(scene or DEFAULT_SCENE), Path(urdf_dir))
+        if recording is not None:
+            from services.evaluation.chain import ServiceArgs
+            from services.viewer.sources import from_file
+
+            args = ServiceArgs.for_strategies({strategy}, selector=("--strategy", strategy))
+            for message, received_ns in from_file(recording, args):
+                view.show(message, received_ns)
+        else:
+            from services.runtime import ServiceSettings
+            from services.viewer.live import follow
+
+            settings = ServiceSettings(cell="*", zenoh=zenoh_profile, connect=[connect] if connect else [])
+            node = follow(view, settings, seconds, lambda: typer.echo("following every cell live", err=True))
+            if node.rejected:
+                typer.echo(f"rejected: {dict(node.rejected)}", err=True)
+        rec.flush()
+    if save is not None:
+        rec.disconnect()  # the file's footer written
+    typer.echo(f"{view.shown} messages shown, cells {view.cells}", err=True)
+
+
 @app.command("foxglove-layout")
 def foxglove_layout_cmd(
     out: Annotated[Path, typer.Option(help="Layout file to write.")] = Path(

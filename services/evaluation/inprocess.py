@@ -21,6 +21,7 @@ from pathlib import Path
 
 from schemas.messages import (
     ExecutorEvent,
+    Message,
     RobotState,
     TrackerFrame,
     TrialInfo,
@@ -58,8 +59,10 @@ class _Run:
         plan: ReplayPlan,
         chain: Chain,
         beliefs: CellBeliefs | None,
+        sink: Callable[[Message], None] | None = None,
     ) -> None:
         self.run, self.chain, self.beliefs = run, chain, beliefs
+        self.sink = sink  # every message the services would publish, as they would (a viewer's)
         self.messages = Replay(run.cell).run(trial_events(session, run.trial, plan.settle_s))
         self.strategy = chain.selector.strategy_of(run.cell)
         self.robot: Robot = chain.robot(run.cell)
@@ -75,6 +78,8 @@ class _Run:
         """Advance to this run's next frame (trial messages are taken on the way)."""
         for out in self.messages:
             message = out.message
+            if self.sink is not None:
+                self.sink(message)
             if isinstance(message, TrialInfo):
                 if message.phase == "start":
                     self.info, self.book = message, TrialBook(message, 0.0)
@@ -93,18 +98,27 @@ class _Run:
             return
         self.frames.append(frame)
         self.predictions.append(prediction)
-        decided = chain.decide(
-            self.strategy, frame, chain.prediction_message(frame, prediction, self.beliefs), self.commitments
-        )
+        published = chain.prediction_message(frame, prediction, self.beliefs)
+        decided = chain.decide(self.strategy, frame, published, self.commitments)
         self.decisions.append((decided.point, decided.rule))
-        self.book.add(decided.unchecked(lineage))
+        decision = decided.unchecked(lineage)
+        self.book.add(decision)
+        if self.sink is not None:
+            if published is not None:
+                self.sink(published)
+            self.sink(decision)
         try:
             snap = self.robot.step(frame.stamp, decided.point)
         except ValueError:
             return  # the service rejects it as out of order and publishes nothing
-        for event in snap.events:
-            self.book.add(ExecutorEvent.model_construct(**lineage, **event_fields(event)))
-        self.book.add(RobotState.model_construct(**lineage, **state_fields(self.robot, snap)))
+        answers: list[Message] = [
+            ExecutorEvent.model_construct(**lineage, **event_fields(event)) for event in snap.events
+        ]
+        answers.append(RobotState.model_construct(**lineage, **state_fields(self.robot, snap)))
+        for message in answers:
+            self.book.add(message)
+            if self.sink is not None:
+                self.sink(message)
 
     def result(self) -> RunResult:
         assert self.book is not None and self.info is not None
@@ -159,6 +173,30 @@ def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[Run
         active = [r for r in active if not r.done]
         fill()
     return results
+
+
+def session_messages(session: Path, args: ServiceArgs, cell: str | None = None) -> Iterator[Message]:
+    """Every message the services would publish for ``session``, trial after trial (each from a
+    robot at rest, as the evaluation runs them), in ``cell`` (default: the session's): for showing
+    a bare session as the pipeline takes it."""
+    chain = Chain(args)
+    predictor = chain.predictor_core()
+    beliefs = chain.beliefs()
+    loaded = load_session(session)
+    plan = ReplayPlan(runs=[])
+    out: list[Message] = []
+    for trial in loaded.trials:
+        run = _Run(PlanRun(cell=cell or trial.cell, session=session, trial=trial.trial), loaded, plan, chain,
+                   beliefs, out.append)  # fmt: skip
+        while (frame := run.next_frame()) is not None:
+            sample = WindowSample(frame.cell, frame.session, frame.trial, frame.stamp, frame.hand,
+                                  frame.hand_velocity)  # fmt: skip
+            run.answer(frame, predictor.step_batch([sample])[0])
+            yield from out
+            out.clear()
+        yield from out  # the trial's end
+        out.clear()
+        run.result()
 
 
 def _worker(payload: tuple[str, ServiceArgs, bool]) -> list[RunResult]:

@@ -1,0 +1,140 @@
+"""What each entity of a cell's view shows, as Rerun archetypes: plain values in, archetypes out.
+
+A cell's tree (``cells/<cell>/…``): ``points/interaction`` and ``points/safe`` (labelled by id),
+``human`` (the sphere), ``partition`` (the plane, a thin slab), ``hand`` and ``hand/trail`` (the
+last second), ``gaze`` (from the head), ``prediction`` and ``prediction/uncertainty`` (its 2σ
+ellipsoid), ``belief/points`` and ``belief/bars`` (the goal belief, where the predictor keeps one),
+``target`` (coloured by kind), ``prop`` (drawn here only when the executor reports no joints: the
+UR5's own URDF carries it otherwise) and ``series/…`` (time series).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import rerun as rr
+from scipy.spatial.transform import Rotation
+
+from schemas.messages import GoalBelief, HandPrediction, RobotState, TrackerFrame
+from schemas.scene import Scene, ScenePoint
+
+BLUE, GREEN, RED = (50, 100, 255), (30, 200, 60), (255, 60, 60)
+YELLOW, PURPLE, ORANGE, GREY = (255, 200, 50), (200, 80, 255), (255, 130, 0), (180, 180, 180)
+POINT_M, HAND_M = 0.015, 0.03  # radii
+GAZE_M = 0.5  # the gaze ray's length
+
+
+def kind_colour(kind: str) -> tuple[int, int, int]:
+    return GREEN if kind == "safe" else ORANGE
+
+
+def points(scene: Scene, kind: str) -> rr.Points3D:
+    chosen = [p for p in scene.points if p.kind == kind]
+    return rr.Points3D(
+        [p.position for p in chosen],
+        radii=POINT_M,
+        colors=GREEN if kind == "safe" else BLUE,
+        labels=[str(p.id) for p in chosen],
+        show_labels=False,
+    )
+
+
+def human(scene: Scene) -> rr.Ellipsoids3D:
+    r = scene.human.radius
+    return rr.Ellipsoids3D(
+        centers=[scene.human.centre],
+        half_sizes=[[r, r, r]],
+        colors=[(*RED, 70)],
+        fill_mode=rr.components.FillMode.TransparentFillMajorWireframe,
+    )
+
+
+def partition(scene: Scene) -> rr.Boxes3D:
+    """The partition plane as a 1.2 m square slab through the safe points' centre."""
+    n = np.asarray(scene.partition.normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    centre = np.mean([p.position for p in scene.points if p.kind == "safe"], axis=0)
+    centre = centre - (float(n @ centre) - scene.partition.offset) * n  # onto the plane
+    turn = Rotation.align_vectors([n], [[0.0, 0.0, 1.0]])[0].as_quat()  # its z onto the normal
+    return rr.Boxes3D(
+        centers=[centre],
+        half_sizes=[[0.6, 0.6, 0.001]],
+        quaternions=[rr.Quaternion(xyzw=turn)],
+        colors=GREY,
+        fill_mode=rr.components.FillMode.MajorWireframe,
+    )
+
+
+def hand(frame: TrackerFrame) -> rr.Points3D:
+    return rr.Points3D([frame.hand], radii=HAND_M, colors=YELLOW)
+
+
+def trail(positions: Sequence[Sequence[float]]) -> rr.LineStrips3D:
+    return rr.LineStrips3D([list(positions)], colors=YELLOW, radii=0.003)
+
+
+def gaze(frame: TrackerFrame) -> rr.Arrows3D | None:
+    if frame.head_position is None or frame.gaze_direction is None:
+        return None
+    return rr.Arrows3D(
+        origins=[frame.head_position], vectors=[[GAZE_M * c for c in frame.gaze_direction]], colors=GREY
+    )
+
+
+def prediction(p: HandPrediction) -> tuple[rr.Points3D, rr.Ellipsoids3D]:
+    """The predicted hand and its 2σ ellipsoid (axis-aligned: the GP's variance is per axis)."""
+    half = [2 * math.sqrt(max(v, 0.0)) for v in p.variance]
+    return (
+        rr.Points3D([p.mean], radii=HAND_M, colors=PURPLE),
+        rr.Ellipsoids3D(
+            centers=[p.mean],
+            half_sizes=[half],
+            colors=[(*PURPLE, 60)],
+            fill_mode=rr.components.FillMode.TransparentFillMajorWireframe,
+        ),
+    )
+
+
+NOT_REACHING_BAR = -1  # the bar of "not reaching", left of the points' ids
+
+
+def belief(goal: GoalBelief, where: dict[int, ScenePoint]) -> tuple[rr.Points3D, rr.BarChart]:
+    """Each goal point sized and shaded by its probability; a bar per point at its id, and one for
+    not reaching at ``NOT_REACHING_BAR``."""
+    known = [(where[i], p) for i, p in zip(goal.points, goal.probabilities, strict=False) if i in where]
+    return (
+        rr.Points3D(
+            [pt.position for pt, _ in known],
+            radii=[POINT_M + 0.04 * p for _, p in known],
+            colors=[(255, 130, 0, int(40 + 200 * p)) for _, p in known],
+            labels=[f"{pt.id}: {p:.2f}" for pt, p in known],
+            show_labels=False,
+        ),
+        rr.BarChart(
+            [goal.not_reaching, *goal.probabilities], abscissa=[NOT_REACHING_BAR, *goal.points], color=ORANGE
+        ),
+    )
+
+
+def target(point: ScenePoint, rule: str) -> rr.Points3D:
+    return rr.Points3D(
+        [point.position],
+        radii=2 * POINT_M,
+        colors=kind_colour(point.kind),
+        labels=[f"{point.id} ({point.kind}, {rule})"],
+        show_labels=True,
+    )
+
+
+def prop(state: RobotState, size_m: float) -> rr.Boxes3D:
+    """The prop where the executor reports it (for an executor that reports no joints)."""
+    q = state.tcp_orientation or (0.0, 0.0, 0.0, 1.0)
+    return rr.Boxes3D(
+        centers=[state.prop_position],
+        half_sizes=[[size_m / 2] * 3],
+        quaternions=[rr.Quaternion(xyzw=q)],
+        colors=GREY,
+        fill_mode=rr.components.FillMode.Solid,
+    )
