@@ -14,12 +14,14 @@ SUPERVISOR_CONF := deploy/supervisor/hapticflow-secure.conf
 UP_DEPS := certs credentials
 PROFILE_TAG := $(empty) (secure profile: TLS, user/password, access control)
 WATCH_CONFIG = --mode client --config $(SECRETS)/observer.json5 --connect $(HF_ENDPOINT)
+VIEW_CONFIG = --zenoh $(SECRETS)/observer.json5 --connect $(HF_ENDPOINT)
 else ifeq ($(PROFILE),default)
 HF_ENDPOINT ?= tcp/127.0.0.1:7447
 SUPERVISOR_CONF := deploy/supervisor/hapticflow.conf
 UP_DEPS :=
 PROFILE_TAG :=
 WATCH_CONFIG = --mode client --config deploy/zenoh/client.json5 --connect $(HF_ENDPOINT)
+VIEW_CONFIG = --connect $(HF_ENDPOINT)
 else
 $(error PROFILE must be default or secure, not '$(PROFILE)')
 endif
@@ -74,6 +76,8 @@ up: library $(UP_DEPS)
 	@mkdir -p run/logs run/recordings
 	@echo "hapticflow$(PROFILE_TAG): router on $(HF_ENDPOINT); replaying sessions/ ($(HF_BRIDGE_ARGS)). Ctrl-C stops."
 	@echo "watch: $(BIN)/zenoh $(WATCH_CONFIG) subscribe -k 'hri/**' --decoder hapticflow"
+	@echo "see it in 3D (Rerun): $(BIN)/hapticflow view $(VIEW_CONFIG)   (headless: --save run/view.rrd, then $(BIN)/rerun run/view.rrd; a browser: --web)"
+	@echo "in Foxglove: open run/recordings/<newest>.mcap with deploy/foxglove/hapticflow.json as the layout"
 	@$(BIN)/supervisord -c $(SUPERVISOR_CONF)
 
 test: library

@@ -282,6 +282,24 @@ def bench_latency(
     typer.echo(write_json(run(seconds, model, session), json_out))
 
 
+@bench_app.command("view")
+def bench_view(
+    seconds: Annotated[float, typer.Option(help="How long to run at 34 Hz.")] = 45.0,
+    strategy: Annotated[str, typer.Option(help="The selector's strategy.")] = "STG",
+    session: Annotated[Path | None, typer.Option(help="Session (default: the real kinesis one).")] = None,
+    screenshot: Annotated[Path | None, typer.Option(help="Then a PNG of the view (headless Rerun).")] = None,
+    at: Annotated[float, typer.Option(help="--screenshot: the time cursor (stamp, s).")] = 33.4,
+    keep: Annotated[Path | None, typer.Option(help="Keep the run's recording and view here.")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
+) -> None:
+    """The live view beside the five processes at real time: messages shown of those published,
+    its CPU per minute and memory, the saved view's size per minute (and a picture of it)."""
+    from services.evaluation.bench_view import bench_view as run
+    from services.provenance import write_json
+
+    typer.echo(write_json(run(seconds, strategy, session, screenshot, at, keep), json_out))
+
+
 @bench_app.command("soak")
 def bench_soak(
     minutes: Annotated[float, typer.Option(help="How long to run at 34 Hz.")] = 10.0,
@@ -446,6 +464,11 @@ def view_cmd(
     seconds: Annotated[float | None, typer.Option(help="Live: stop after this long.")] = None,
     scene: Annotated[Path | None, typer.Option(help="Scene TOML (default: the bundled cockpit).")] = None,
     strategy: Annotated[str, typer.Option(help="A bare session: the selector's strategy.")] = "STD",
+    screenshot: Annotated[
+        Path | None,
+        typer.Option(help="With --save: then a PNG of the view at --at, from a headless Rerun viewer."),
+    ] = None,
+    at: Annotated[float, typer.Option(help="--screenshot: the time cursor (stamp, s).")] = 0.0,
 ) -> None:
     """The cell in Rerun: the UR5 from its URDF posed by every robot state, the hand and its trail,
     the prediction with its 2-sigma ellipsoid, the goal belief, the target, the safe points and the
@@ -459,6 +482,8 @@ def view_cmd(
 
     if recording is not None and connect is not None:
         raise typer.BadParameter("give a RECORDING or --connect (live), not both")
+    if screenshot is not None and save is None:
+        raise typer.BadParameter("--screenshot takes the view --save writes")
     rec, where = Sink(save, viewer, web).open()
     typer.echo(where, err=True)
     with tempfile.TemporaryDirectory(prefix="hapticflow-view-") as urdf_dir:
@@ -482,6 +507,10 @@ def view_cmd(
     if save is not None:
         rec.disconnect()  # the file's footer written
     typer.echo(f"{view.shown} messages shown, cells {view.cells}", err=True)
+    if screenshot is not None and save is not None:
+        from services.viewer.picture import screenshot as take
+
+        typer.echo(f"wrote {take(save, screenshot, at)}", err=True)
 
 
 @app.command("foxglove-layout")

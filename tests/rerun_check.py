@@ -32,12 +32,16 @@ def column(rrd: Path, entity: str, component: str, index: str = "stamp") -> list
 
 
 def blueprint_names(rrd: Path) -> set[str]:
-    """The display names of the containers and views of the file's last blueprint (the one in force)."""
+    """The display names of the containers and views of the file's widest blueprint. A view sends
+    one as each cell appears, each of the cells so far, so the widest is the last; the file lists
+    its stores by id, not in the order they came."""
     reader = RrdReader(rrd)
-    store = reader.stream(store=reader.blueprints()[-1]).collect()
-    table = store.reader(index="blueprint").to_arrow_table()
-    names: set[str] = set()
-    for name in table.column_names:
-        if name.endswith(":display_name"):
-            names.update(v[0] for v in table.column(name).to_pylist() if v)
-    return names
+    found: list[set[str]] = []
+    for entry in reader.blueprints():
+        table = reader.stream(store=entry).collect().reader(index="blueprint").to_arrow_table()
+        names: set[str] = set()
+        for name in table.column_names:
+            if name.endswith(":display_name"):
+                names.update(v[0] for v in table.column(name).to_pylist() if v)
+        found.append(names)
+    return max(found, key=len, default=set())

@@ -14,7 +14,7 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from schemas.codec import decode
 from schemas.keys import TRACKER_FRAME, parse_key
@@ -24,6 +24,9 @@ from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.evaluation.procstat import cpu_seconds, rss_mb
 from services.recorder.latency import hop_latencies, summarise
 from services.stack import Stack, free_endpoint
+
+if TYPE_CHECKING:
+    from services.runtime import Node
 
 DONE = re.compile(r"done: (\d+) frames in ([\d.]+) s")
 
@@ -147,6 +150,17 @@ def bench_latency(seconds: float, model: str = "egp", session: Path | None = Non
         }
 
 
+def wait_alive(node: Node, cell: str, alive: set[str], timeout: float = 120.0) -> None:
+    """Until the predictor, selector and executor have declared their tokens for ``cell`` (their
+    start-up done: the executor's library loaded, the predictor's JIT compiled), into ``alive``."""
+    node.subscribe_liveliness(
+        f"hri/{cell}/alive/*", lambda k, up: alive.add(k.rsplit("/", 1)[1]) if up else None
+    )
+    deadline = time.monotonic() + timeout
+    while not {"predictor", "selector", "executor"} <= alive and time.monotonic() < deadline:
+        node.poll(0.1)
+
+
 SOAK_SERVICES = ("router", "predictor", "selector", "executor", "recorder", "bridge")
 
 
@@ -212,12 +226,7 @@ def bench_soak(
         try:
             # the services are up (executor library, predictor JIT) once their tokens are
             alive: set[str] = set()
-            node.subscribe_liveliness(
-                f"hri/{cell}/alive/*", lambda k, up: alive.add(k.rsplit("/", 1)[1]) if up else None
-            )
-            deadline = time.monotonic() + 120
-            while not {"predictor", "selector", "executor"} <= alive and time.monotonic() < deadline:
-                node.poll(0.1)
+            wait_alive(node, cell, alive)
             bridge = stack.start(
                 "bridge", "tracker_bridge", *connect, "--pacing", "realtime", "--loop",
                 "--sessions", str(session or default_session()),

@@ -20,13 +20,21 @@ from scipy.spatial.transform import Rotation
 from schemas.messages import GoalBelief, HandPrediction, RobotState, TrackerFrame
 from schemas.scene import Scene, ScenePoint
 
-BLUE, GREEN, RED = (50, 100, 255), (30, 200, 60), (255, 60, 60)
-YELLOW, PURPLE, ORANGE, GREY = (255, 200, 50), (200, 80, 255), (255, 130, 0), (180, 180, 180)
+
+def _rgba(r: int, g: int, b: int, a: int = 255) -> np.ndarray:
+    """Packed as Rerun keeps it (0xRRGGBBAA): a tuple costs a conversion on every log (~70 µs)."""
+    return np.array([(r << 24) | (g << 16) | (b << 8) | a], dtype=np.uint32)
+
+
+BLUE, GREEN, RED = _rgba(50, 100, 255), _rgba(30, 200, 60), _rgba(255, 60, 60)
+YELLOW, PURPLE, ORANGE = _rgba(255, 200, 50), _rgba(200, 80, 255), _rgba(255, 130, 0)
+GREY = _rgba(180, 180, 180)
+RED_GLASS, PURPLE_GLASS = _rgba(255, 60, 60, 70), _rgba(200, 80, 255, 60)
 POINT_M, HAND_M = 0.015, 0.03  # radii
 GAZE_M = 0.5  # the gaze ray's length
 
 
-def kind_colour(kind: str) -> tuple[int, int, int]:
+def kind_colour(kind: str) -> np.ndarray:
     return GREEN if kind == "safe" else ORANGE
 
 
@@ -46,7 +54,7 @@ def human(scene: Scene) -> rr.Ellipsoids3D:
     return rr.Ellipsoids3D(
         centers=[scene.human.centre],
         half_sizes=[[r, r, r]],
-        colors=[(*RED, 70)],
+        colors=RED_GLASS,
         fill_mode=rr.components.FillMode.TransparentFillMajorWireframe,
     )
 
@@ -72,7 +80,7 @@ def hand(frame: TrackerFrame) -> rr.Points3D:
 
 
 def trail(positions: Sequence[Sequence[float]]) -> rr.LineStrips3D:
-    return rr.LineStrips3D([list(positions)], colors=YELLOW, radii=0.003)
+    return rr.LineStrips3D([np.asarray(positions, dtype=np.float32)], colors=YELLOW, radii=0.003)
 
 
 def gaze(frame: TrackerFrame) -> rr.Arrows3D | None:
@@ -91,7 +99,7 @@ def prediction(p: HandPrediction) -> tuple[rr.Points3D, rr.Ellipsoids3D]:
         rr.Ellipsoids3D(
             centers=[p.mean],
             half_sizes=[half],
-            colors=[(*PURPLE, 60)],
+            colors=PURPLE_GLASS,
             fill_mode=rr.components.FillMode.TransparentFillMajorWireframe,
         ),
     )
@@ -108,12 +116,14 @@ def belief(goal: GoalBelief, where: dict[int, ScenePoint]) -> tuple[rr.Points3D,
         rr.Points3D(
             [pt.position for pt, _ in known],
             radii=[POINT_M + 0.04 * p for _, p in known],
-            colors=[(255, 130, 0, int(40 + 200 * p)) for _, p in known],
+            colors=np.array([0xFF820000 | int(40 + 200 * p) for _, p in known], dtype=np.uint32),
             labels=[f"{pt.id}: {p:.2f}" for pt, p in known],
             show_labels=False,
         ),
-        rr.BarChart(
-            [goal.not_reaching, *goal.probabilities], abscissa=[NOT_REACHING_BAR, *goal.points], color=ORANGE
+        rr.BarChart(  # arrays: Rerun converts a list to a tensor element by element (~1 ms a chart)
+            np.array([goal.not_reaching, *goal.probabilities]),
+            abscissa=np.array([NOT_REACHING_BAR, *goal.points]),
+            color=ORANGE,
         ),
     )
 
