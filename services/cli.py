@@ -273,13 +273,15 @@ def bench_latency(
     session: Annotated[
         Path | None, typer.Option(help="Session to loop (default: the real kinesis one).")
     ] = None,
+    scene_3d: Annotated[bool, typer.Option(help="The recorder writes the 3D scene beside the data.")] = True,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
 ) -> None:
-    """The five processes at real time: per-hop and end-to-end p50/p99/max, deadline misses."""
+    """The five processes at real time: per-hop and end-to-end p50/p99/max, deadline misses, and
+    what recording costs (the recorder's CPU, the file's MB per minute)."""
     from services.evaluation.bench_live import bench_latency as run
     from services.provenance import write_json
 
-    typer.echo(write_json(run(seconds, model, session), json_out))
+    typer.echo(write_json(run(seconds, model, session, scene_3d), json_out))
 
 
 @bench_app.command("view")

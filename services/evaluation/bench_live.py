@@ -95,7 +95,9 @@ def default_session() -> Path:
     return SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
 
 
-def bench_latency(seconds: float, model: str = "egp", session: Path | None = None) -> dict[str, Any]:
+def bench_latency(
+    seconds: float, model: str = "egp", session: Path | None = None, scene_3d: bool = True
+) -> dict[str, Any]:
     """The five processes at real time (34 Hz, looping the session) for ``seconds``: per-hop and
     end-to-end latency from the recording, deadline misses from the selector's decisions. The
     services run as ``make up`` runs them (executor on the wall clock, selector deadline 20 ms),
@@ -107,7 +109,8 @@ def bench_latency(seconds: float, model: str = "egp", session: Path | None = Non
         stack.start("predictor", "predictor", *connect, "--model", model)
         stack.start("selector", "selector", *connect)
         stack.start("executor", "executor", *connect, "--clock", "wall")
-        stack.start("recorder", "recorder", *connect, "--out-file", str(recording))
+        scene = () if scene_3d else ("--no-scene-3d",)
+        stack.start("recorder", "recorder", *connect, "--out-file", str(recording), *scene)
         bridge = stack.start(
             "bridge", "tracker_bridge", *connect, "--pacing", "realtime", "--loop",
             "--sessions", str(session or default_session()),
@@ -143,6 +146,7 @@ def bench_latency(seconds: float, model: str = "egp", session: Path | None = Non
             "hops": {k: {n: v[n] for n in ("p50_ms", "p99_ms", "max_ms")} for k, v in hops.items()},
             # what recording costs: the recorder's CPU over the run, the file's size per minute
             "recorder_cpu_s": recorder_cpu_s,
+            "scene_3d": scene_3d,
             "recording_mb_per_min": recording.stat().st_size / 1e6 / (seconds / 60.0),
             "clock": "time.time() in each process, one machine: frame published (bridge), prediction "
             "received/published (predictor), decision published (selector), state received/published "

@@ -528,6 +528,42 @@ def soak(src: Source) -> str:
     return "\n".join(text)
 
 
+def scene_cost(src: Source) -> str:
+    off, on = src.json("latency-no-scene.json"), src.json("latency-scene.json")
+    per_frame = [1e3 * r["recorder_cpu_s"] / r["frames"] for r in (off, on)]
+    e2e = [r["hops"]["end_to_end"] for r in (off, on)]
+    text = [
+        f"What the 3D scene costs (a minute at 34 Hz each, without then with it): the recorder's CPU "
+        f"{off['recorder_cpu_s']:.2f} → **{on['recorder_cpu_s']:.2f} s** ({per_frame[0]:.2f} → "
+        f"{per_frame[1]:.2f} ms a frame), the recording {off['recording_mb_per_min']:.2f} → "
+        f"**{on['recording_mb_per_min']:.2f} MB a minute** (unchunked, flushed per message: "
+        f"`flush_s = 0`), end to end p50 / p99 {_ms(e2e[0]['p50_ms'])} / {_ms(e2e[0]['p99_ms'])} → "
+        f"{_ms(e2e[1]['p50_ms'])} / {_ms(e2e[1]['p99_ms'])} ms.",
+        "",
+        made_by(off, on),
+    ]
+    return "\n".join(text)
+
+
+def view(src: Source) -> str:
+    r = src.json("view.json")
+    v = r["with_view"]
+    alone, beside = r["without_view"]["hops"]["end_to_end"], v["hops"]["end_to_end"]
+    cores = r["provenance"]["machine"]["cores"]
+    text = [
+        f"Over {v['seconds']:.0f} s at 34 Hz (selector {r['strategy']}) the live view showed "
+        f"**{v['messages_shown']} of the {v['messages_recorded']} messages** the recorder stored, with "
+        f"{v['view_cpu_s_per_min']:.1f} s of CPU a minute and {v['view_peak_rss_mb']:.0f} MB at most; "
+        f"its saved view grew {v['view_mb_per_min']:.1f} MB a minute. On these {cores} cores the "
+        f"pipeline's end to end went from p50 {_ms(alone['p50_ms'])} / p99 {_ms(alone['p99_ms'])} ms "
+        f"alone to **p50 {_ms(beside['p50_ms'])} / p99 {_ms(beside['p99_ms'])} ms** with the view "
+        "beside it (the same run twice, one after the other).",
+        "",
+        made_by(r),
+    ]
+    return "\n".join(text)
+
+
 RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
     "table1": (("results/bench/gp.json",), table1),
     "table2": (tuple(f"results/bench/{n}" for n, _ in PREDICT_SETS), table2),
@@ -553,6 +589,8 @@ RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
     ),
     "latency": (("results/bench/latency-10min.json",), latency),
     "soak": (("results/bench/soak-10min.json",), soak),
+    "scene": (("results/bench/latency-no-scene.json", "results/bench/latency-scene.json"), scene_cost),
+    "view": (("results/bench/view.json",), view),
 }
 
 
