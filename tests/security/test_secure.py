@@ -12,6 +12,7 @@ import json
 import os
 import secrets
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -33,6 +34,7 @@ from services.stack import HAPTICFLOW, REPO, Stack, free_endpoint
 from services.tools.acl import ROLES
 from services.tools.credentials import Layout, read_users, write_credentials
 from tests.conftest import unique_cell, wait_until
+from tests.rerun_check import column, ns
 
 pytestmark = [
     pytest.mark.security,
@@ -254,6 +256,31 @@ def test_the_observer_sees_everything_and_publishes_nothing(stack: SecureStack) 
         assert executor_status(observer, cell).service == "executor"
         tokens = {str(r.ok.key_expr) for r in observer.liveliness().get("hri/*/alive/*", timeout=5) if r.ok}
         assert {"hri/cell0/alive/predictor", "hri/cell0/alive/selector"} <= tokens, tokens
+
+
+def test_the_live_view_follows_with_the_observers_identity(stack: SecureStack, tmp_path: Path) -> None:
+    cell, saved, log_path = unique_cell(), tmp_path / "view.rrd", tmp_path / "view.log"
+    with open(log_path, "wb") as log:
+        view = subprocess.Popen(
+            [*HAPTICFLOW, "view", "--zenoh", str(stack.profile("observer")), "--connect", stack.endpoint,
+             "--save", str(saved)],
+            cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+    try:
+        wait_until(lambda: "following" in log_path.read_text(), 60, "the view subscribed")
+        with stack.session("selector") as selector, stack.session("observer") as witness:
+            watch = Watch(witness, keys.EXECUTOR_STATE.key(cell))
+            for seq in range(5):
+                put_target(selector, target(cell, seq))
+                time.sleep(0.05)
+            wait_until(lambda: len(watch.on(keys.EXECUTOR_STATE.key(cell))) >= 5, 30, "the executor's states")
+    finally:
+        view.send_signal(signal.SIGTERM)
+        assert view.wait(30) == 0, log_path.read_text()[-3000:]
+    states = [decode(p, RobotState) for p in watch.on(keys.EXECUTOR_STATE.key(cell))]
+    joints = column(saved, f"/cells/{cell}/series/joints", "Scalars:scalars")
+    assert [t for t, _ in joints] == sorted(ns(st.stamp) for st in states)
+    assert len(column(saved, f"/cells/{cell}/target", "Points3D:positions")) == 5
 
 
 def test_a_short_session_replays_end_to_end_through_the_secure_profile(
