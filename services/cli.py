@@ -405,18 +405,47 @@ def eval_cmd(
             " the first session's trials) or 'none'; every run goes in-process, compared trial by trial."
         ),
     ] = "all",
+    backend: Annotated[
+        str, typer.Option(help="--sweep: 'local' (this machine's worker processes) or 'ray' (a Ray cluster).")
+    ] = "local",
+    address: Annotated[
+        str | None,
+        typer.Option(
+            help="--backend ray: 'auto' (the cluster `ray start` joined) or HOST:PORT; none: a local Ray."
+        ),
+    ] = None,
+    store: Annotated[
+        Path | None, typer.Option(help="--sweep: where finished runs are kept (default: OUT/store).")
+    ] = None,
+    fresh: Annotated[bool, typer.Option(help="--sweep: run everything again, ignoring the store.")] = False,
 ) -> None:
-    """Every strategy over every session through the five processes and in-process; a report."""
-    from services.evaluation.command import Processes, run_eval, run_sweep
+    """Every strategy over every session through the five processes and in-process; a report.
+    With --sweep: every setting, in-process, on this machine or a Ray cluster, resumable."""
+    from services.evaluation.command import Processes, run_eval
     from services.evaluation.runs import ALL_STRATEGIES, MODES
 
     chosen = _names(strategies, ALL_STRATEGIES, "strategies")
     modes = _names(executor_mode, MODES, "executor modes")
     paths = list(sessions or [])
+    if not sweep and (backend != "local" or address or store or fresh):
+        raise typer.BadParameter("--backend, --address, --store and --fresh are for --sweep")
     if sweep:  # `--sweep r=0.1,0.2 alpha=0.8,1.0`: the items after the first come as arguments
         sweep = [*sweep, *(str(p) for p in paths if "=" in p.name and not p.exists())]
         paths = [p for p in paths if not ("=" in p.name and not p.exists())]
-        typer.echo(run_sweep(paths, chosen, modes, sweep, out, workers, json_out).read_text())
+        from services.evaluation.sweep.backends import BACKENDS
+        from services.evaluation.sweep.backends import backend as make_backend
+        from services.evaluation.sweep.run import run_sweep
+
+        if backend not in BACKENDS:
+            raise typer.BadParameter(f"--backend {backend!r}: one of {', '.join(BACKENDS)}")
+        runner = make_backend(backend, workers, address)
+        made = run_sweep(
+            paths, chosen, modes, sweep, out, runner, store=store, fresh=fresh, json_out=json_out,
+            make_figures=figures,
+        )  # fmt: skip
+        typer.echo(made.path.read_text())
+        if made.failed:
+            raise typer.Exit(1)  # the sweep went on and wrote everything; a script still learns of it
         return
     if processes not in ("all", "sample", "none"):
         raise typer.BadParameter(f"--processes {processes!r}: one of all, sample, none")

@@ -7,7 +7,6 @@ path for sweeps).
 
 from __future__ import annotations
 
-import itertools
 import json
 import tempfile
 import time
@@ -22,27 +21,12 @@ from schemas.messages import TrialMetrics
 from services.dataio.sessions import SessionFile, bundled_sessions, load_any_session
 from services.evaluation.chain import ServiceArgs
 from services.evaluation.figures import prediction_figure, trial_figures
-from services.evaluation.inprocess import RunResult, evaluate
+from services.evaluation.inprocess import evaluate
 from services.evaluation.pipeline import run_pipeline
 from services.evaluation.report import write_report
 from services.evaluation.runs import SETTLE_S, build_plan, service_args
 from services.provenance import write_json
 from services.tracker_bridge.plan import ReplayPlan
-
-SWEEP_FLAGS = {  # sweep name → (service, flag)
-    "r": ("selector", "-r"),  # a one-letter setting: pydantic-settings makes it a short flag
-    "alpha": ("selector", "--alpha"),
-    "alpha_on": ("selector", "--alpha-on"),  # distance | threshold (services.selector.core.AlphaOn)
-    "r2_from": ("selector", "--r2-from"),  # predicted | hand (services.selector.core.R2From)
-    "commit_p": ("selector", "--commit-p"),  # STG/STGS (services.selector.goal)
-    "release_p": ("selector", "--release-p"),
-    "commit_rest_max": ("selector", "--commit-rest-max"),
-    "hold_rest_p": ("selector", "--hold-rest-p"),
-    "safety_weight": ("selector", "--safety-weight"),  # STG
-    "stgs_safety_weight": ("selector", "--stgs-safety-weight"),  # STGS
-    "window": ("predictor", "--window-s"),
-    "horizon": ("predictor", "--horizon-frac"),
-}
 
 
 @contextmanager
@@ -273,85 +257,6 @@ def run_eval(
             json.dumps({"trials": records, "differences": differ, "timings": timings}, indent=1)
         )
     return result
-
-
-def parse_sweep(items: Sequence[str]) -> list[dict[str, str]]:
-    """``r=0.1,0.2 alpha=0.8`` → every combination, as {name: value}."""
-    axes: list[tuple[str, list[str]]] = []
-    for item in items:
-        name, _, values = item.partition("=")
-        if name not in SWEEP_FLAGS or not values:
-            raise ValueError(
-                f"bad sweep item {item!r}: want NAME=V1,V2,... with NAME one of {sorted(SWEEP_FLAGS)}"
-            )
-        axes.append((name, values.split(",")))
-    return [
-        dict(zip([a for a, _ in axes], combo, strict=True))
-        for combo in itertools.product(*(v for _, v in axes))
-    ]
-
-
-def run_sweep(
-    session_paths: Sequence[Path], strategies: Sequence[str], modes: Sequence[str], sweep: Sequence[str],
-    out: Path, workers: int | None = None, json_out: Path | None = None,
-) -> Path:  # fmt: skip
-    """In-process, one run of every setting; one table: a row per setting, strategy and mode.
-    ``json_out``: the same means (unrounded) as JSON, with their provenance."""
-    from services.evaluation.report import markdown
-
-    out.mkdir(parents=True, exist_ok=True)
-    sessions = load_sessions(session_paths, out / "sessions")
-    plan: ReplayPlan = build_plan(sessions, strategies, modes)
-    names = ("Td", "Tr", "Dr", "SPd", "SPr", "Dh")
-    rows = [["setting", "ST", "mode", "trials", *names, "min clearance", "wrong commits"]]
-    means: list[dict[str, Any]] = []
-    settings = parse_sweep(sweep)
-    with _bar("sweep", len(settings) * len(plan.runs)) as advance:
-        for setting in settings:
-            overrides: dict[str, list[str]] = {}
-            for name, value in setting.items():
-                service, flag = SWEEP_FLAGS[name]
-                overrides.setdefault(service, []).extend([flag, value])
-            results: list[RunResult] = evaluate(
-                plan, service_args(strategies, modes, overrides), workers, progress=advance
-            )
-            label = " ".join(f"{k}={v}" for k, v in setting.items())
-            for strategy, mode in itertools.product(strategies, modes):
-                ms = [r.metrics for r in results if r.metrics and r.metrics.strategy == strategy
-                      and r.metrics.executor_mode == mode]  # fmt: skip
-                row = [label, strategy, mode, str(len(ms))]
-                entry: dict[str, Any] = {"setting": setting, "strategy": strategy, "mode": mode,
-                                         "trials": len(ms)}  # fmt: skip
-                for name in names:
-                    known = [float(getattr(m, name)) for m in ms if getattr(m, name) is not None]
-                    entry[name] = sum(known) / len(known) if known else None
-                    entry[f"{name}_trials"] = len(known)
-                    row.append(
-                        f"{entry[name]:.3f}"
-                        if known and name == "Dh"
-                        else f"{entry[name]:.2f}"
-                        if known
-                        else "–"
-                    )
-                clearances = [m.min_clearance_m for m in ms if m.min_clearance_m is not None]
-                entry["min_clearance_m"] = min(clearances) if clearances else None
-                row.append(f"{min(clearances):.3f}" if clearances else "–")
-                entry["wrong_commit_trials"] = sum(m.wrong_commits > 0 for m in ms)  # STG, STGS
-                row.append(str(entry["wrong_commit_trials"]))
-                rows.append(row)
-                means.append(entry)
-    path = out / "sweep.md"
-    path.write_text("# Sweep (in-process): mean metrics per setting\n\n" + markdown(rows) + "\n")
-    import csv
-
-    with open(out / "sweep.csv", "w", newline="") as f:
-        csv.writer(f).writerows(rows)
-    if json_out is not None:
-        summary = {"sessions": [s.path.stem for s in sessions], "strategies": list(strategies),
-                   "modes": list(modes), "sweep": list(sweep), "runs_per_setting": len(plan.runs),
-                   "means": means}  # fmt: skip
-        write_json(summary, json_out)
-    return path
 
 
 def render_report(out: Path) -> Path:

@@ -528,6 +528,29 @@ def soak(src: Source) -> str:
     return "\n".join(text)
 
 
+def sweep_cost(src: Source) -> str:
+    local, ray = src.json("sweep-local.json"), src.json("sweep-ray.json")
+    tl, tr = local["timing"], ray["timing"]
+    cores = local["provenance"]["machine"]["cores"]
+    tasks = tl["runs"]
+    per_task = tl["task_median_s"]
+    overhead = (tr["wall_s"] - tl["wall_s"]) / tasks
+    settings = len({m["label"] for m in local["means"]})
+    text = [
+        f"Here ({cores} cores), a sweep of {settings} settings × {len(local['sessions'])} sessions × "
+        f"{len(local['strategies'])} strategies ({', '.join(local['strategies'])}) × "
+        f"{len(local['modes'])} mode: {tasks} tasks, {sum(m['trials'] for m in local['means'])} trials. "
+        f"**local {tl['wall_s']:.0f} s, ray {tr['wall_s']:.0f} s** on this one machine (a Ray instance "
+        f"of its {cores} cores started by the command, included), {overhead:+.2f} s a task for Ray; a task "
+        f"takes {per_task:.1f} s (median) of one core, {tl['task_sum_s']:.0f} s of CPU in all. So a "
+        f"cluster of C cores takes about {tasks} × {per_task:.1f} s / C for this sweep: "
+        f"{tasks * per_task / 32:.0f} s on 32.",
+        "",
+        made_by(local, ray),
+    ]
+    return "\n".join(text)
+
+
 def scene_cost(src: Source) -> str:
     off, on = src.json("latency-no-scene.json"), src.json("latency-scene.json")
     per_frame = [1e3 * r["recorder_cpu_s"] / r["frames"] for r in (off, on)]
@@ -591,6 +614,7 @@ RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
     "soak": (("results/bench/soak-10min.json",), soak),
     "scene": (("results/bench/latency-no-scene.json", "results/bench/latency-scene.json"), scene_cost),
     "view": (("results/bench/view.json",), view),
+    "sweep": (("results/bench/sweep-local.json", "results/bench/sweep-ray.json"), sweep_cost),
 }
 
 

@@ -52,7 +52,8 @@ def _csv_session(path: Path, session: SessionFile) -> Path:
 
 def test_a_csv_session_without_metadata_and_a_sweep_in_process(tmp_path: Path) -> None:
     """In-process only, but a whole evaluation and a sweep (~45 s): not a unit test."""
-    from services.evaluation.command import run_sweep
+    from services.evaluation.sweep.backends import LocalBackend
+    from services.evaluation.sweep.run import run_sweep
 
     csv_path = _csv_session(tmp_path / "reach.csv", load_session(SESSION))
     result = run_eval(
@@ -62,7 +63,9 @@ def test_a_csv_session_without_metadata_and_a_sweep_in_process(tmp_path: Path) -
     assert trial["session"] == "reach" and trial["to_point"] is None
     assert trial["final_from"] == "nearest_to_last_hand" and trial["final_point"] == 4  # the 3→4 reach
     assert trial["Tr"] is not None and trial["Td"] is not None
-    sweep = run_sweep([csv_path], ["STD"], ["complete"], ["r=0.1,0.3", "window=1.0,2.0"], tmp_path / "sweep")
+    sweep = run_sweep(
+        [csv_path], ["STD"], ["complete"], ["r=0.1,0.3", "window=1.0,2.0"], tmp_path / "sweep", LocalBackend()
+    ).path
     table = sweep.read_text()
     assert table.count("| STD | complete |") == 4
     assert "r=0.1 window=1.0" in table and "r=0.3 window=2.0" in table

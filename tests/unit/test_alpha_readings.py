@@ -7,8 +7,9 @@ from __future__ import annotations
 import pytest
 
 from schemas.scene import Scene, ScenePoint
-from services.evaluation.command import SWEEP_FLAGS, parse_sweep
 from services.evaluation.runs import service_args
+from services.evaluation.sweep.run import parse_sweep
+from services.evaluation.sweep.tasks import SWEEP_FLAGS
 from services.runtime.settings import parse_settings
 from services.selector.core import (
     AlphaOn,

@@ -14,9 +14,9 @@ from services.dataio.sessions import (
     load_session,
     trial_events,
 )
-from services.evaluation.command import parse_sweep
 from services.evaluation.report import TABLES, improvements, table_rows
 from services.evaluation.runs import build_plan, cell_name, service_args
+from services.evaluation.sweep.run import parse_sweep
 from services.runtime.cells import for_cell
 from services.selector.settings import SelectorSettings
 from services.tracker_bridge.plan import PlanRun, ReplayPlan, interleave
