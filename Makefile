@@ -93,7 +93,7 @@ eval-full: library
 
 # Every figure the README quotes: each command writes its JSON (with the command, the commit and
 # the machine under "provenance") into results/bench/, then the README's tables are regenerated
-# from those files. About 35 min here; run on an otherwise idle machine. The not-bundled reach
+# from those files. About 45 min here (bench view's picture needs a Vulkan driver: a GPU's or Mesa's lavapipe); run on an otherwise idle machine. The not-bundled reach
 # recordings come from $(SHARED_DATA) (../shared/data beside the checkout).
 SHARED_DATA ?= ../shared/data
 BENCH := results/bench
@@ -129,6 +129,12 @@ bench: library
 	$(BIN)/hapticflow bench replay --pacing realtime --json $(BENCH)/replay-realtime.json
 	$(BIN)/hapticflow bench latency --seconds 600 --json $(BENCH)/latency-10min.json
 	$(BIN)/hapticflow bench soak --minutes 10 --json $(BENCH)/soak-10min.json
+	$(BIN)/hapticflow bench latency --seconds 60 --no-scene-3d --json $(BENCH)/latency-no-scene.json
+	$(BIN)/hapticflow bench latency --seconds 60 --json $(BENCH)/latency-scene.json
+	$(BIN)/hapticflow bench view --seconds 60 --screenshot $(BENCH)/view.png --at 33.4 --json $(BENCH)/view.json
+	for b in local ray; do $(BIN)/hapticflow eval --sweep r=0.1,0.2,0.3 window=1.0,1.5,2.0,2.5 \
+	  --strategies STD,STG --executor-mode complete --backend $$b --fresh --out run/sweep-$$b \
+	  --json $(BENCH)/sweep-$$b.json || exit 1; done
 	$(BIN)/hapticflow report readme
 
 # The README's generated tables from results/ (`--check` fails where the README differs).

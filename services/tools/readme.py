@@ -534,6 +534,7 @@ def sweep_cost(src: Source) -> str:
     cores = local["provenance"]["machine"]["cores"]
     tasks = tl["runs"]
     per_task = tl["task_median_s"]
+    slowest = tl.get("task_max_s", per_task)
     overhead = (tr["wall_s"] - tl["wall_s"]) / tasks
     settings = len({m["label"] for m in local["means"]})
     text = [
@@ -542,9 +543,10 @@ def sweep_cost(src: Source) -> str:
         f"{len(local['modes'])} mode: {tasks} tasks, {sum(m['trials'] for m in local['means'])} trials. "
         f"**local {tl['wall_s']:.0f} s, ray {tr['wall_s']:.0f} s** on this one machine (a Ray instance "
         f"of its {cores} cores started by the command, included), {overhead:+.2f} s a task for Ray; a task "
-        f"takes {per_task:.1f} s (median) of one core, {tl['task_sum_s']:.0f} s of CPU in all. So a "
-        f"cluster of C cores takes about {tasks} × {per_task:.1f} s / C for this sweep: "
-        f"{tasks * per_task / 32:.0f} s on 32.",
+        f"takes {per_task:.1f} s (median) of one core, {tl['task_sum_s']:.0f} s of CPU in all; a worker's "
+        f"first also builds its chain of cores (the slowest task: {slowest:.1f} s). So a "
+        f"cluster of C cores takes about {tasks} × {per_task:.1f} s / C for this sweep, plus that start-up "
+        f"once per worker: {tasks * per_task / 32 + slowest:.0f} s on 32.",
         "",
         made_by(local, ray),
     ]

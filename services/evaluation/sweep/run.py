@@ -185,7 +185,10 @@ def run_sweep(
     if json_out is not None:
         timing: dict[str, Any] = {"wall_s": wall_s, "runs": len(tasks), "ran": ran, "failed": len(failures)}
         if task_s:
-            timing.update(task_median_s=statistics.median(task_s), task_sum_s=sum(task_s))
+            # a worker's first task builds its chain of cores (library, compiled kernels): the slowest
+            timing.update(
+                task_median_s=statistics.median(task_s), task_max_s=max(task_s), task_sum_s=sum(task_s)
+            )
         write_json(
             {
                 "sessions": [s.path.stem for s in sessions],
