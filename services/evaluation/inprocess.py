@@ -14,6 +14,7 @@ Runs are spread over worker processes; each worker chains the cores of its runs 
 from __future__ import annotations
 
 import os
+from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -132,7 +133,8 @@ class _Run:
         return RunResult(self.run, self.info, metrics, self.frames, self.predictions, self.decisions)
 
 
-_CHAINS: dict[ServiceArgs, Chain] = {}
+CHAINS_KEPT = 8  # a long-lived worker (a sweep's) keeps the chains of its last few settings
+_CHAINS: OrderedDict[ServiceArgs, Chain] = OrderedDict()
 _SESSIONS: dict[Path, SessionFile] = {}
 
 
@@ -141,6 +143,9 @@ def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[Run
     chain = _CHAINS.get(args)
     if chain is None:
         chain = _CHAINS[args] = Chain(args)
+        while len(_CHAINS) > CHAINS_KEPT:
+            _CHAINS.popitem(last=False)
+    _CHAINS.move_to_end(args)
     predictor = chain.predictor_core()
     beliefs = chain.beliefs()  # None unless the predictor's goal_belief is on
     for path in {r.session for r in plan.runs} - set(_SESSIONS):
