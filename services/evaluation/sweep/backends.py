@@ -107,21 +107,26 @@ class RayBackend:
     name = "ray"
 
     def __init__(self, address: str | None = None) -> None:
-        self.address = (
-            address  # None: a local Ray instance of this machine's cores; "auto": the running cluster
-        )
+        # None: a local Ray instance of this machine's cores; "auto": the cluster `ray start` joined
+        self.address = address
 
     def run(self, tasks: Sequence[tuple[SweepTask, Path]], version: str) -> Iterator[Outcome]:
         import ray
 
         started_here = not ray.is_initialized()
         if started_here:
-            ray.init(
-                address=self.address,
-                include_dashboard=False,
-                log_to_driver=False,
-                logging_level=logging.WARNING,
-            )
+            try:
+                ray.init(
+                    address=self.address,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    logging_level=logging.WARNING,
+                )
+            except ConnectionError as exc:
+                raise RuntimeError(
+                    f"no Ray cluster at {self.address!r} ({exc}): start one with `ray start --head`, or"
+                    " leave --address out for a Ray instance of this machine"
+                ) from None
         try:
             remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(_ray_task)
             contents: dict[str, Any] = {}
