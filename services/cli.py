@@ -438,6 +438,8 @@ def eval_cmd(
 
         if backend not in BACKENDS:
             raise typer.BadParameter(f"--backend {backend!r}: one of {', '.join(BACKENDS)}")
+        if address is not None and backend != "ray":
+            raise typer.BadParameter("--address is for --backend ray")
         runner = make_backend(backend, workers, address)
         made = run_sweep(
             paths, chosen, modes, sweep, out, runner, store=store, fresh=fresh, json_out=json_out,
@@ -538,6 +540,15 @@ def view_cmd(
     if save is not None:
         rec.disconnect()  # the file's footer written
     typer.echo(f"{view.shown} messages shown, cells {view.cells}", err=True)
+    if web:  # the web viewer and the data are served from this process: keep it up
+        import time
+
+        typer.echo("serving the web viewer until Ctrl-C", err=True)
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            pass
     if screenshot is not None and save is not None:
         from services.viewer.picture import screenshot as take
 

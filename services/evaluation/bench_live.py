@@ -161,7 +161,11 @@ def wait_alive(node: Node, cell: str, alive: set[str], timeout: float = 120.0) -
         f"hri/{cell}/alive/*", lambda k, up: alive.add(k.rsplit("/", 1)[1]) if up else None
     )
     deadline = time.monotonic() + timeout
-    while not {"predictor", "selector", "executor"} <= alive and time.monotonic() < deadline:
+    while not {"predictor", "selector", "executor"} <= alive:
+        if time.monotonic() > deadline:
+            raise TimeoutError(
+                f"after {timeout:.0f} s only {sorted(alive)} of predictor, selector, executor are up"
+            )
         node.poll(0.1)
 
 

@@ -87,6 +87,8 @@ def _run(seconds: float, strategy: str, session: Path, out: Path, with_view: boo
             started = time.monotonic()
             while time.monotonic() - started < seconds and bridge.poll() is None:
                 time.sleep(0.5)
+            if bridge.poll() not in (None, 0):
+                raise RuntimeError(f"the bridge stopped:\n{stack.log('bridge')[-2000:]}")
             ran_s = time.monotonic() - started
             stack.stop("bridge")
             time.sleep(1.0)  # the last frames' answers reach the view and the recorder
@@ -96,7 +98,11 @@ def _run(seconds: float, strategy: str, session: Path, out: Path, with_view: boo
         finally:
             if view is not None:
                 view.send_signal(signal.SIGTERM)
-                code = view.wait(60)
+                try:
+                    code = view.wait(60)
+                except subprocess.TimeoutExpired:
+                    view.kill()
+                    raise
         stack.stop("recorder")
     messages, frames, hops = _hops(recording)
     result: dict[str, Any] = {"seconds": round(ran_s, 2), "frames": frames, "messages_recorded": messages}

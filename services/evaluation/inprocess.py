@@ -50,6 +50,11 @@ class RunResult:
     decisions: list[tuple[int, str]]  # each frame's decided point and rule (kept with the frames)
 
 
+def window_sample(frame: TrackerFrame) -> WindowSample:
+    """What the predictor takes of a frame (as the service passes it)."""
+    return WindowSample(frame.cell, frame.session, frame.trial, frame.stamp, frame.hand, frame.hand_velocity)
+
+
 class _Run:
     """One cell's chain of cores."""
 
@@ -165,9 +170,7 @@ def _run_all(plan: ReplayPlan, args: ServiceArgs, keep_frames: bool) -> list[Run
     fill()
     while active:
         stepping = [(r, f) for r in active if (f := r.next_frame()) is not None]
-        samples = [
-            WindowSample(f.cell, f.session, f.trial, f.stamp, f.hand, f.hand_velocity) for _, f in stepping
-        ]
+        samples = [window_sample(f) for _, f in stepping]
         for (run, frame), p in zip(stepping, predictor.step_batch(samples) if samples else [], strict=True):
             run.answer(frame, p)
         for run in [r for r in active if r.done]:
@@ -194,9 +197,7 @@ def session_messages(session: Path, args: ServiceArgs, cell: str | None = None) 
         run = _Run(PlanRun(cell=cell or trial.cell, session=session, trial=trial.trial), loaded, plan, chain,
                    beliefs, out.append)  # fmt: skip
         while (frame := run.next_frame()) is not None:
-            sample = WindowSample(frame.cell, frame.session, frame.trial, frame.stamp, frame.hand,
-                                  frame.hand_velocity)  # fmt: skip
-            run.answer(frame, predictor.step_batch([sample])[0])
+            run.answer(frame, predictor.step_batch([window_sample(frame)])[0])
             yield from out
             out.clear()
         yield from out  # the trial's end

@@ -63,7 +63,8 @@ def partition(scene: Scene) -> rr.Boxes3D:
     """The partition plane as a 1.2 m square slab through the safe points' centre."""
     n = np.asarray(scene.partition.normal, dtype=float)
     n = n / np.linalg.norm(n)
-    centre = np.mean([p.position for p in scene.points if p.kind == "safe"], axis=0)
+    on_plane = [p.position for p in scene.points if p.kind == "safe"] or [p.position for p in scene.points]
+    centre = np.mean(on_plane, axis=0)
     centre = centre - (float(n @ centre) - scene.partition.offset) * n  # onto the plane
     turn = Rotation.align_vectors([n], [[0.0, 0.0, 1.0]])[0].as_quat()  # its z onto the normal
     return rr.Boxes3D(

@@ -26,6 +26,7 @@ def follow(
 
     with Node("viewer", settings) as node:
         node.subscribe_all(keys.all_streams("*"), on_message)
+        node.on_cell_expired(view.forget)  # idle for the node's idle_cell_s: its state let go
         if on_ready is not None:
             on_ready()
 

@@ -49,6 +49,7 @@ class _Cell:
     joints: dict[str, rru.UrdfJoint]
     trail: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=TRAIL))
     decided: int | None = None
+    believed: bool = False  # the last prediction carried a goal belief
 
 
 def _eye(scene: Scene) -> rrb.EyeControls3D:
@@ -109,6 +110,11 @@ class View:
     def cells(self) -> list[str]:
         return list(self._cells)
 
+    def forget(self, cell: str) -> None:
+        """A cell gone idle: its state let go (its tree stays in the recording; a tab comes back with it)."""
+        self._cells.pop(cell, None)
+        self._hops.forget(cell)
+
     def show(self, message: Message, received_ns: int | None = None) -> None:
         cell = self._cells.get(message.cell) or self._new_cell(message.cell)
         rec, at = self.rec, root(message.cell)
@@ -122,8 +128,8 @@ class View:
             cell.trail.append(message.hand)
             rec.log(f"{at}/hand", draw.hand(message))
             rec.log(f"{at}/hand/trail", draw.trail(cell.trail))
-            if (ray := draw.gaze(message)) is not None:
-                rec.log(f"{at}/gaze", ray)
+            ray = draw.gaze(message)
+            rec.log(f"{at}/gaze", ray if ray is not None else rr.Clear(recursive=False))
         elif isinstance(message, HandPrediction):
             self._prediction(cell, at, message)
         elif isinstance(message, TargetDecision):
@@ -203,12 +209,17 @@ class View:
             spots, bars = draw.belief(p.goal, self._where)
             rec.log(f"{at}/belief/points", spots)
             rec.log(f"{at}/belief/bars", bars)
+        elif cell.believed:  # the predictor stopped keeping one: not the last one left standing
+            rec.log(f"{at}/belief", rr.Clear(recursive=True))
+        cell.believed = p.goal is not None
 
     def _decision(self, cell: _Cell, at: str, d: TargetDecision) -> None:
         rec = self.rec
         point = self._where.get(d.point)
         if point is not None:
             rec.log(f"{at}/target", draw.target(point, d.rule))
+        else:  # a point this view's scene does not have (another --scene than the selector's)
+            rec.log(f"{at}/target", rr.Clear(recursive=False))
         rec.log(f"{at}/series/target_point", rr.Scalars(d.point))
         if d.point != cell.decided:
             why = f" (fallback: {d.fallback_reason})" if d.fallback else ""

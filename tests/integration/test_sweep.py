@@ -42,7 +42,11 @@ def sweep(out: Path, *args: str, env: dict[str, str] | None = None) -> subproces
 
 def finished(proc: subprocess.Popen[str], timeout: float = 300) -> tuple[int, int, int]:
     """(from the store, run now, failed) once it has ended well."""
-    output, _ = proc.communicate(timeout=timeout)
+    try:
+        output, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its worker pool
+        raise
     assert proc.returncode == 0, output[-3000:]
     counts = COUNTS.findall(output)
     assert counts, output[-3000:]
@@ -112,6 +116,7 @@ def test_a_killed_sweep_resumes_with_only_the_missing_runs(uninterrupted: Path, 
     stored, ran, failed = finished(sweep(out, "--backend", "local"))
     assert (stored, ran, failed) == (kept, 4 - kept, 0)
     assert_frame_equal(runs(uninterrupted), runs(out))
+    assert (out / "sweep.csv").read_text() == (uninterrupted / "sweep.csv").read_text()
     assert finished(sweep(out, "--backend", "local")) == (4, 0, 0)  # nothing left to run
     assert finished(sweep(out, "--backend", "local", "--fresh")) == (0, 4, 0)
 

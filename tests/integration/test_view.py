@@ -55,8 +55,11 @@ def test_the_live_view_and_the_recordings_view_show_what_the_pipeline_published(
             wait_until(lambda: len(trial_lines(procs)) == 2, 30, "both trials summarised")
         finally:
             view.send_signal(signal.SIGTERM)
-            assert view.wait(30) == 0, (tmp_path / "view.log").read_text()[-3000:]
-            log.close()
+            try:
+                assert view.wait(30) == 0, (tmp_path / "view.log").read_text()[-3000:]
+            finally:
+                view.kill()  # (gone already unless it hung)
+                log.close()
         assert procs.stop("recorder") == 0
     frames, states = recorded(recording)
     assert len(frames) == len(states) == 2 * 102

@@ -276,7 +276,10 @@ def test_the_live_view_follows_with_the_observers_identity(stack: SecureStack, t
             wait_until(lambda: len(watch.on(keys.EXECUTOR_STATE.key(cell))) >= 5, 30, "the executor's states")
     finally:
         view.send_signal(signal.SIGTERM)
-        assert view.wait(30) == 0, log_path.read_text()[-3000:]
+        try:
+            assert view.wait(30) == 0, log_path.read_text()[-3000:]
+        finally:
+            view.kill()  # (gone already unless it hung)
     states = [decode(p, RobotState) for p in watch.on(keys.EXECUTOR_STATE.key(cell))]
     joints = column(saved, f"/cells/{cell}/series/joints", "Scalars:scalars")
     assert [t for t, _ in joints] == sorted(ns(st.stamp) for st in states)

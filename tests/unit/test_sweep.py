@@ -88,3 +88,20 @@ def test_the_means_are_over_the_trials_that_have_each_metric() -> None:
     assert summary_rows([entry])[1][:5] == ["r=0.1", "STD", "complete", "3", "3.00"]
     table = runs_table(records)
     assert table.height == 3 and table["timeline"][0] == '[{"t": 0.0}]'  # nested fields as JSON text
+
+
+def test_a_stored_result_takes_the_names_of_the_sweep_that_reads_it() -> None:
+    trial = {"trial": 3, "from_point": 2, "to_point": 11, "metrics": {"Td": 1.5}}
+    row = task(session="renamed", setting=(("r", "0.1"), ("window", "2.0"))).row(trial)
+    assert row == {
+        "setting": "r=0.1 window=2.0",
+        "set_r": "0.1",
+        "set_window": "2.0",
+        "session": "renamed",
+        "trial": 3,
+        "from_point": 2,
+        "to_point": 11,
+        "strategy": "STD",
+        "executor_mode": "complete",
+        "Td": 1.5,
+    }

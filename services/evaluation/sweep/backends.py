@@ -15,6 +15,7 @@ import tempfile
 import traceback
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -27,6 +28,7 @@ from services.evaluation.sweep.tasks import SweepTask, TaskResult, run_task
 BackendName = Literal["local", "ray"]
 BACKENDS: tuple[BackendName, ...] = ("local", "ray")
 RAY_RETRIES = 3  # a task whose node dies is run again on another (Ray's max_retries)
+LOCAL_ATTEMPTS = 3  # a task in a pool whose worker died is run again, up to this many times in all
 
 
 @dataclass(frozen=True)
@@ -59,8 +61,8 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {lines[0] if lines else ''}{at}"
 
 
-def _local_task(task: SweepTask, path: Path, version: str) -> TaskResult:
-    return run_task(task, path, version, _worker_name())
+def _local_task(task: SweepTask, path: Path) -> TaskResult:
+    return run_task(task, path, _worker_name())
 
 
 class LocalBackend:
@@ -70,18 +72,37 @@ class LocalBackend:
         self.workers = max(1, workers or os.cpu_count() or 1)
 
     def run(self, tasks: Sequence[tuple[SweepTask, Path]], version: str) -> Iterator[Outcome]:
-        with ProcessPoolExecutor(min(self.workers, max(1, len(tasks)))) as pool:
-            pending: dict[Future[TaskResult], SweepTask] = {
-                pool.submit(_local_task, task, path, version): task for task, path in tasks
+        """As each finishes. A worker that dies (a crash, the OOM killer) breaks the pool and every
+        task then waiting in it: those run again in a new pool, each up to ``LOCAL_ATTEMPTS`` times,
+        so one death does not fail the rest of the sweep."""
+        attempts: dict[SweepTask, int] = {}
+        todo = list(tasks)
+        while todo:
+            pool = ProcessPoolExecutor(min(self.workers, len(todo)))
+            pending: dict[Future[TaskResult], tuple[SweepTask, Path]] = {
+                pool.submit(_local_task, task, path): (task, path) for task, path in todo
             }
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    task = pending.pop(future)
-                    try:
-                        yield task, future.result()
-                    except Exception as exc:  # the task's, or its worker's death: listed, the sweep goes on
-                        yield task, Failure(_one_line(exc))
+            todo = []
+            try:
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        task, path = pending.pop(future)
+                        try:
+                            yield task, future.result()
+                        except BrokenProcessPool:  # this task's worker, or another's, died
+                            attempts[task] = attempts.get(task, 0) + 1
+                            if attempts[task] < LOCAL_ATTEMPTS:
+                                todo.append((task, path))
+                            else:
+                                yield (
+                                    task,
+                                    Failure(f"its worker died {attempts[task]} times (BrokenProcessPool)"),
+                                )
+                        except Exception as exc:  # the task's own: listed, the sweep goes on
+                            yield task, Failure(_one_line(exc))
+            finally:  # a consumer that stops early leaves no task running or queued
+                pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _session_file(sha256: str, content: bytes) -> Path:
@@ -100,7 +121,7 @@ def _ray_task(task: SweepTask, content: bytes, version: str) -> TaskResult:
     mine = code_version()
     if mine != version:  # a node with other code would give other results under the same key
         raise RuntimeError(f"this node runs code {mine}, the driver {version}: install the same commit")
-    return run_task(task, _session_file(task.session_sha256, content), version, _worker_name())
+    return run_task(task, _session_file(task.session_sha256, content), _worker_name())
 
 
 class RayBackend:
@@ -111,6 +132,8 @@ class RayBackend:
         self.address = address
 
     def run(self, tasks: Sequence[tuple[SweepTask, Path]], version: str) -> Iterator[Outcome]:
+        if not tasks:  # everything came from the store: no cluster needed
+            return
         import ray
 
         started_here = not ray.is_initialized()

@@ -67,14 +67,16 @@ def sweep_tasks(
     strategies: Sequence[str],
     modes: Sequence[str],
 ) -> list[tuple[SweepTask, Path]]:
+    """Each distinct task once (a value, session, strategy or mode named twice runs once)."""
     shas = {s.path: file_sha256(s.path) for s in sessions}
-    return [
-        (SweepTask(setting, s.path.stem, shas[s.path], strategy, mode), s.path)
+    tasks = {
+        SweepTask(setting, s.path.stem, shas[s.path], strategy, mode): s.path
         for setting in settings
         for s in sessions
         for strategy in strategies
         for mode in modes
-    ]
+    }
+    return list(tasks.items())
 
 
 def _progress(console: Console) -> Progress:
@@ -108,12 +110,15 @@ def execute(
     if not fresh:
         for task, _ in tasks:
             if (kept := store.get(task.key(version))) is not None:
-                results[task] = TaskResult(**kept)
+                try:
+                    results[task] = TaskResult(**kept)
+                except TypeError:  # not a result of this code's shape: run it again
+                    pass
     missing = [(t, p) for t, p in tasks if t not in results]
     failures: dict[SweepTask, str] = {}
     with _progress(console) as progress:
         bar = progress.add_task(f"sweep ({backend.name})", total=len(tasks), completed=len(results), failed=0)
-        for task, outcome in backend.run(missing, version):
+        for task, outcome in backend.run(missing, version) if missing else ():
             if isinstance(outcome, Failure):
                 failures[task] = outcome.error
                 _failed(console, task, outcome.error)
@@ -158,17 +163,21 @@ def run_sweep(
     settings: list[Setting] = [tuple(d.items()) for d in parse_sweep(sweep)]
     tasks = sweep_tasks(settings, sessions, strategies, modes)
     results, failures, ran = execute(tasks, backend, ResultStore(store or out / "store"), fresh, console)
-    records = [r for task, _ in tasks if task in results for r in results[task].records]
-    runs_table(records).write_parquet(out / "sweep-runs.parquet")
-    runs_table(records).write_csv(out / "sweep-runs.csv")
+    records = [task.row(trial) for task, _ in tasks if task in results for trial in results[task].trials]
+    table = runs_table(records)
+    table.write_parquet(out / "sweep-runs.parquet")
+    table.write_csv(out / "sweep-runs.csv")
     entries = means(records, settings, strategies, modes)
     rows = summary_rows(entries)
     wall_s = time.monotonic() - started
     task_s = [results[t].seconds for t, _ in tasks if t in results]
+    without = sum(results[t].without_metrics for t, _ in tasks if t in results)
     counts = (
         f"{len(tasks)} runs of {len(settings)} settings × {len(sessions)} sessions × {len(strategies)} "
         f"strategies × {len(modes)} modes ({backend.name}): {len(tasks) - ran} from the store, {ran} run "
-        f"now, {len(failures)} failed; {len(records)} trials; {wall_s:.0f} s"
+        f"now, {len(failures)} failed; {len(records)} trials"
+        + (f" ({without} more ended with no decision, so no metrics)" if without else "")
+        + f"; {wall_s:.0f} s"
     )
     lines = ["# Sweep (in-process): mean metrics per setting", "", counts, "", markdown(rows)]
     if failures:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ from services.dataio.sessions import load_session
 from services.evaluation.chain import ServiceArgs
 from services.evaluation.inprocess import evaluate
 from services.evaluation.runs import SETTLE_S, build_plan, service_args
+from services.evaluation.sweep.store import code_version
 
 SWEEP_FLAGS = {  # sweep name → (service, flag)
     "r": ("selector", "-r"),  # a one-letter setting: pydantic-settings makes it a short flag
@@ -88,37 +89,47 @@ class SweepTask:
         )
         return hashlib.sha256(text.encode()).hexdigest()[:32]
 
+    def row(self, trial: dict[str, Any]) -> dict[str, Any]:
+        """A run's row: this task's fields (its setting as this sweep names it) and the trial's."""
+        return {
+            "setting": setting_label(self.setting),
+            **{f"set_{k}": v for k, v in self.setting},
+            "session": self.session,
+            "trial": trial["trial"],
+            "from_point": trial["from_point"],
+            "to_point": trial["to_point"],
+            "strategy": self.strategy,
+            "executor_mode": self.mode,
+            **trial["metrics"],
+        }
+
 
 @dataclass
 class TaskResult:
-    records: list[dict[str, Any]]  # one per trial: the task's fields and the trial's metrics
+    """What a task gives back (and the store keeps): its trials' metrics, nothing of how this sweep
+    named it, so a stored result serves a sweep that orders its axes or names a session otherwise."""
+
+    trials: list[dict[str, Any]]  # per trial with metrics: trial, from_point, to_point, metrics
+    without_metrics: int  # trials that ended with no decision (no metrics), counted
     seconds: float  # the task's own time in its worker
-    code_version: str  # the worker's (a node running other code is caught, not mixed in)
+    code_version: str  # the worker's own (a node running other code is caught, not mixed in)
     worker: str = ""
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
-def run_task(task: SweepTask, session_path: Path, code_version: str, worker: str = "") -> TaskResult:
+def run_task(task: SweepTask, session_path: Path, worker: str = "") -> TaskResult:
     started = time.perf_counter()
     session = load_session(session_path)
     plan = build_plan([session], [task.strategy], [task.mode], task.settle_s)
     results = evaluate(plan, setting_args(task.setting, task.strategy, task.mode), workers=1)
-    records = []
-    for r in results:
-        if r.metrics is None:
-            continue
-        m = r.metrics.model_dump(exclude={"latency", "strategy", "executor_mode"})
-        records.append(
-            {
-                "setting": setting_label(task.setting),
-                **{f"set_{k}": v for k, v in task.setting},
-                "session": task.session,
-                "trial": r.info.trial,
-                "from_point": r.info.from_point,
-                "to_point": r.info.to_point,
-                "strategy": task.strategy,
-                "executor_mode": task.mode,
-                **m,
-            }
-        )
-    return TaskResult(records, time.perf_counter() - started, code_version, worker)
+    trials = [
+        {
+            "trial": r.info.trial,
+            "from_point": r.info.from_point,
+            "to_point": r.info.to_point,
+            "metrics": r.metrics.model_dump(exclude={"latency", "strategy", "executor_mode"}),
+        }
+        for r in results
+        if r.metrics is not None
+    ]
+    without = sum(r.metrics is None for r in results)
+    return TaskResult(trials, without, time.perf_counter() - started, code_version(), worker)
