@@ -209,6 +209,28 @@ def read_messages(
                 raise
 
 
+def stream_messages(path: Path | str) -> Iterator[tuple[RecordedMessage, Payload]]:
+    """Every stream message of a recording, decoded, with its record (status replies and other
+    non-stream keys left out)."""
+    for m in read_messages(path):
+        model = parse_key(m.topic).model
+        if model is not None and issubclass(model, Payload):
+            yield m, decode(m.payload, model)
+
+
+def channel_topics(path: Path | str) -> Iterator[str]:
+    """The topics of a file's channels as they are declared, nothing decoded (a cheap look at what
+    a file holds: one pass over its records at most)."""
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Channel):
+                    yield record.topic
+        except Exception as exc:
+            if not _is_truncation(exc):
+                raise
+
+
 def _is_truncation(exc: Exception) -> bool:
     name = type(exc).__name__
     return name in {"EndOfFile", "RecordLengthLimitExceeded", "InvalidMagic", "StructError"} or isinstance(

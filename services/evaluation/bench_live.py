@@ -13,13 +13,14 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from schemas.codec import decode
 from schemas.keys import TRACKER_FRAME, parse_key
-from schemas.messages import Message, RobotState, TargetDecision, TrialInfo
-from services.dataio.mcap_files import read_messages
+from schemas.messages import Message, RobotState, TargetDecision, TrackerFrame, TrialInfo
+from services.dataio.mcap_files import read_messages, stream_messages
 from services.dataio.sessions import SESSIONS_DIR, load_session
 from services.evaluation.procstat import cpu_seconds, rss_mb
 from services.recorder.latency import hop_latencies, summarise
@@ -124,16 +125,9 @@ def bench_latency(
         time.sleep(1.0)  # the last frames' answers reach the recorder
         recorder_cpu_s = cpu_seconds(stack.procs["recorder"].pid)
         stack.stop("recorder")
-        messages: list[Message] = []
-        frames = 0
-        for m in read_messages(recording):
-            parsed = parse_key(m.topic)
-            if parsed.suffix == TRACKER_FRAME.suffix:
-                frames += 1
-            elif parsed.model is not None and issubclass(parsed.model, Message):
-                messages.append(decode(m.payload, parsed.model))
-        decisions = [m for m in messages if isinstance(m, TargetDecision)]
-        hops = summarise(hop_latencies(messages))
+        run = read_run(recording)
+        frames = run.frames
+        decisions = [m for m in run.messages if isinstance(m, TargetDecision)]
         return {
             "seconds": seconds,
             "model": model,
@@ -143,7 +137,7 @@ def bench_latency(
                 1 for d in decisions if d.fallback_reason and "deadline" in d.fallback_reason.split("; ")
             ),
             "fallbacks": dict(Counter(d.fallback_reason for d in decisions if d.fallback)),
-            "hops": {k: {n: v[n] for n in ("p50_ms", "p99_ms", "max_ms")} for k, v in hops.items()},
+            "hops": run.hops(),
             # what recording costs: the recorder's CPU over the run, the file's size per minute
             "recorder_cpu_s": recorder_cpu_s,
             "scene_3d": scene_3d,
@@ -152,6 +146,23 @@ def bench_latency(
             "received/published (predictor), decision published (selector), state received/published "
             "(executor)",
         }
+
+
+@dataclass(frozen=True)
+class RecordedRun:
+    stored: int  # every message the recorder stored
+    frames: int  # tracker frames among them
+    messages: list[Message]  # the stream messages
+
+    def hops(self) -> dict[str, dict[str, float]]:
+        """Per-hop p50/p99/max (ms), from the wall clocks the messages carry."""
+        table = summarise(hop_latencies(self.messages))
+        return {k: {n: v[n] for n in ("p50_ms", "p99_ms", "max_ms")} for k, v in table.items()}
+
+
+def read_run(recording: Path) -> RecordedRun:
+    messages = [message for _, message in stream_messages(recording)]
+    return RecordedRun(len(messages), sum(isinstance(m, TrackerFrame) for m in messages), messages)
 
 
 def wait_alive(node: Node, cell: str, alive: set[str], timeout: float = 120.0) -> None:

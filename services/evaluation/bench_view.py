@@ -20,13 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from schemas.codec import decode
-from schemas.keys import TRACKER_FRAME, parse_key
-from schemas.messages import Message
-from services.dataio.mcap_files import read_messages
-from services.evaluation.bench_live import default_session, wait_alive
+from services.evaluation.bench_live import default_session, read_run, wait_alive
 from services.evaluation.procstat import cpu_seconds, peak_rss_mb
-from services.recorder.latency import hop_latencies, summarise
 from services.runtime import Node, ServiceSettings
 from services.selector.core import NEEDS_BELIEF
 from services.stack import HAPTICFLOW, REPO, Stack, free_endpoint
@@ -40,19 +35,6 @@ def _wait_for(path: Path, text: str, timeout: float) -> None:
         if time.monotonic() > deadline:
             raise TimeoutError(f"no '{text}' in {path} after {timeout:.0f} s:\n{path.read_text()[-2000:]}")
         time.sleep(0.1)
-
-
-def _hops(recording: Path) -> tuple[int, int, dict[str, dict[str, float]]]:
-    """Messages, frames and per-hop p50/p99/max of a run's recording."""
-    messages, frames, decoded = 0, 0, []
-    for m in read_messages(recording):
-        messages += 1
-        parsed = parse_key(m.topic)
-        frames += parsed.suffix == TRACKER_FRAME.suffix
-        if parsed.model is not None and issubclass(parsed.model, Message):
-            decoded.append(decode(m.payload, parsed.model))
-    hops = summarise(hop_latencies(decoded))
-    return messages, frames, {k: {n: v[n] for n in ("p50_ms", "p99_ms", "max_ms")} for k, v in hops.items()}
 
 
 def _run(seconds: float, strategy: str, session: Path, out: Path, with_view: bool) -> dict[str, Any]:
@@ -104,8 +86,12 @@ def _run(seconds: float, strategy: str, session: Path, out: Path, with_view: boo
                     view.kill()
                     raise
         stack.stop("recorder")
-    messages, frames, hops = _hops(recording)
-    result: dict[str, Any] = {"seconds": round(ran_s, 2), "frames": frames, "messages_recorded": messages}
+    run = read_run(recording)
+    result: dict[str, Any] = {
+        "seconds": round(ran_s, 2),
+        "frames": run.frames,
+        "messages_recorded": run.stored,
+    }
     if view is not None:
         if code != 0:
             raise RuntimeError(f"the view exited with {code}:\n{view_log.read_text()[-2000:]}")
@@ -117,7 +103,7 @@ def _run(seconds: float, strategy: str, session: Path, out: Path, with_view: boo
             view_peak_rss_mb=view_peak_mb,
             view_mb_per_min=saved.stat().st_size / 1e6 / per_min,
         )
-    return {**result, "hops": hops}
+    return {**result, "hops": run.hops()}
 
 
 def bench_view(

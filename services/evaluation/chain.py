@@ -47,11 +47,6 @@ def lineage_fields(frame: TrackerFrame) -> Lineage:
     }  # fmt: skip
 
 
-# one per process for every chain that shares it (read-only): a sweep's settings each make a
-# chain of their own in a worker, and each would otherwise load the same library again
-_LIBRARIES: dict[tuple[str, float, str, str], Library | None] = {}
-
-
 class Chain:
     """The cores' settings and shared data; the executor's trajectory library is loaded on first use."""
 
@@ -71,11 +66,7 @@ class Chain:
     @property
     def library(self) -> Library | None:
         if not self._library_loaded:
-            s = self.executor  # the library depends on these alone (load_library), not on the rest
-            key = (s.executor, s.min_clearance_m, str(s.scene), str(s.library_cache))
-            if key not in _LIBRARIES:
-                _LIBRARIES[key] = load_library(s)
-            self._library, self._library_loaded = _LIBRARIES[key], True
+            self._library, self._library_loaded = load_library(self.executor), True
         return self._library
 
     def predictor_core(self, model: str | None = None, horizon_s: float | None = None) -> PredictorCore:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Literal, cast, get_args
 
@@ -63,8 +64,14 @@ def load_library(settings: ExecutorSettings) -> Library | None:
     """The UR5's trajectory library from the cache (built there if missing); None for the stand-in."""
     if settings.executor != "ur5":
         return None
-    limits = Limits(min_clearance_m=settings.min_clearance_m)
-    return load_or_build(load_scene(settings.scene), settings.library_cache, limits)
+    return _library(settings.scene, settings.library_cache, settings.min_clearance_m)
+
+
+@functools.cache
+def _library(scene: Path, cache: Path, min_clearance_m: float) -> Library:
+    """Loaded once per process for what it depends on, and shared (it is read-only): a sweep's
+    worker builds a chain of cores per setting, and each would otherwise load it again."""
+    return load_or_build(load_scene(scene), cache, Limits(min_clearance_m=min_clearance_m))
 
 
 def make_robot(settings: ExecutorSettings, scene: Scene, library: Library | None, cell: str) -> Robot:

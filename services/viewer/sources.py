@@ -7,9 +7,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from schemas import keys
-from schemas.codec import decode
 from schemas.messages import Message
-from services.dataio.mcap_files import read_messages
+from services.dataio.mcap_files import channel_topics, stream_messages
 from services.evaluation.chain import ServiceArgs
 from services.evaluation.inprocess import session_messages
 
@@ -18,16 +17,14 @@ Shown = tuple[Message, int | None]  # a message and when it was received (ns; No
 
 def recorded(path: Path) -> Iterator[Shown]:
     """Every stream message of a recording, in arrival order, with its log time."""
-    for m in read_messages(path):
-        model = keys.parse_key(m.topic).model
-        if model is not None and issubclass(model, Message):
-            yield decode(m.payload, model), m.log_time_ns
+    for m, message in stream_messages(path):
+        yield message, m.log_time_ns
 
 
 def has_robot(path: Path) -> bool:
     """Whether the file holds a run (robot states), not only a session's tracker streams."""
     suffix = keys.EXECUTOR_STATE.suffix
-    return any(keys.parse_key(m.topic).suffix == suffix for m in read_messages(path))
+    return any(keys.parse_key(topic).suffix == suffix for topic in channel_topics(path))
 
 
 def from_file(path: Path, args: ServiceArgs) -> Iterator[Shown]:
