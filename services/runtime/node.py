@@ -12,7 +12,7 @@ and publisher with ``SeqGuard``, ``seq.py``), and a restart is a new publisher t
 not a seq of 0. A service serving ``*`` holds at most ``max_cells`` cells (``CellMap``,
 ``cells.py``): a message for one more is rejected (``cell_limit``); a cell idle for
 ``idle_cell_s`` is forgotten and the callbacks registered with ``on_cell_expired`` free what the
-service kept for it.
+service kept for it; the freed memory goes back to the system once per batch of forgotten cells.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from schemas.keys import Stream
 from schemas.messages import Message, Reply, ServiceConfig, ServiceStatus
 from services.runtime.admission import Rejected, judge_cell, judge_seq
 from services.runtime.cells import CellMap
+from services.runtime.memory import return_freed_memory
 from services.runtime.seq import PublisherId, SeqGuard
 from services.runtime.session import open_session
 from services.runtime.settings import ServiceSettings
@@ -355,6 +356,7 @@ class Node:
                 except Exception:  # a core's bug must not stop the service
                     self.log.exception("forgetting idle cell %s failed", cell)
         if expired:
+            return_freed_memory()  # once per batch: what the forgotten cells held goes back
             self.log.info(
                 "%d idle cells forgotten (no message for %.0f s), %d held",
                 len(expired),
