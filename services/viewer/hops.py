@@ -2,7 +2,9 @@
 (``services/recorder/latency.py``) counted live: tracker→predictor = prediction received − frame
 published; predictor→selector = decision published − prediction published; selector→executor =
 state's input received − decision published; end to end = state published − frame published.
-Messages made in one process (a session through the cores) carry no wall times and complete none.
+The two ends of a hop may come in either order (a decision can reach a subscriber before the
+prediction it was made from: they travel on different keys). Messages made in one process (a
+session through the cores) carry no wall times and complete none.
 """
 
 from __future__ import annotations
@@ -12,13 +14,30 @@ from collections import OrderedDict
 from schemas.messages import HandPrediction, Message, RobotState, TargetDecision
 
 HOPS = ("tracker_to_predictor", "predictor_to_selector", "selector_to_executor", "end_to_end")
-PENDING = 256  # publication times kept per cell to pair the next hop with (seconds' worth at 34 Hz)
+PENDING = 256  # wall times kept per cell and hop end, waiting for the other (seconds at 34 Hz)
 
 
-class _Book:
+class _Hop:
+    """One hop between two messages of a frame, matched by ``frame_seq``: the seconds from its
+    start to its end once both are seen, whichever came first (bounded: ``PENDING`` each)."""
+
     def __init__(self) -> None:
-        self.prediction_pub: OrderedDict[int, float] = OrderedDict()  # frame_seq → wall time
-        self.decision_pub: OrderedDict[int, float] = OrderedDict()
+        self._starts: OrderedDict[int, float] = OrderedDict()  # frame_seq → wall time, no end yet
+        self._ends: OrderedDict[int, float] = OrderedDict()
+
+    def start(self, frame_seq: int, wall: float) -> float | None:
+        end = self._ends.pop(frame_seq, None)
+        if end is not None:
+            return end - wall
+        _remember(self._starts, frame_seq, wall)
+        return None
+
+    def end(self, frame_seq: int, wall: float) -> float | None:
+        start = self._starts.pop(frame_seq, None)
+        if start is not None:
+            return wall - start
+        _remember(self._ends, frame_seq, wall)
+        return None
 
 
 def _remember(book: OrderedDict[int, float], frame_seq: int, wall: float) -> None:
@@ -27,8 +46,14 @@ def _remember(book: OrderedDict[int, float], frame_seq: int, wall: float) -> Non
         book.popitem(last=False)
 
 
+class _Book:
+    def __init__(self) -> None:
+        self.predictor_to_selector = _Hop()
+        self.selector_to_executor = _Hop()
+
+
 class Hops:
-    """The hops each message completes, per cell (bounded: ``PENDING`` frames back)."""
+    """The hops each message completes, per cell."""
 
     def __init__(self) -> None:
         self._books: dict[str, _Book] = {}
@@ -38,19 +63,17 @@ class Hops:
         if not isinstance(m, HandPrediction | TargetDecision | RobotState) or m.pub_wall <= 0:
             return []
         book = self._books.setdefault(m.cell, _Book())
-        done: list[tuple[str, float]] = []
+        done: list[tuple[str, float | None]] = []
         if isinstance(m, HandPrediction):
-            _remember(book.prediction_pub, m.frame_seq, m.pub_wall)
             done.append(("tracker_to_predictor", m.recv_wall - m.frame_wall))
+            done.append(("predictor_to_selector", book.predictor_to_selector.start(m.frame_seq, m.pub_wall)))
         elif isinstance(m, TargetDecision):
-            _remember(book.decision_pub, m.frame_seq, m.pub_wall)
-            if (sent := book.prediction_pub.get(m.frame_seq)) is not None:
-                done.append(("predictor_to_selector", m.pub_wall - sent))
+            done.append(("predictor_to_selector", book.predictor_to_selector.end(m.frame_seq, m.pub_wall)))
+            done.append(("selector_to_executor", book.selector_to_executor.start(m.frame_seq, m.pub_wall)))
         else:
-            if (sent := book.decision_pub.get(m.frame_seq)) is not None:
-                done.append(("selector_to_executor", m.recv_wall - sent))
+            done.append(("selector_to_executor", book.selector_to_executor.end(m.frame_seq, m.recv_wall)))
             done.append(("end_to_end", m.pub_wall - m.frame_wall))
-        return done
+        return [(hop, seconds) for hop, seconds in done if seconds is not None]
 
     def forget(self, cell: str) -> None:
         self._books.pop(cell, None)

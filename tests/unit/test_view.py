@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import rerun as rr
 
-from schemas.messages import HandPrediction, RobotState, TrackerFrame
+from schemas.messages import HandPrediction, Message, RobotState, TargetDecision, TrackerFrame
 from schemas.scene import load_scene
 from services.dataio.samples import TrackerSample
 from services.dataio.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
@@ -16,8 +16,10 @@ from services.evaluation.chain import ServiceArgs
 from services.evaluation.inprocess import session_messages
 from services.stack import HAPTICFLOW, REPO
 from services.viewer.draw import NOT_REACHING_BAR
+from services.viewer.hops import HOPS, Hops
 from services.viewer.view import View
 from tests.rerun_check import blueprint_names, column, entity_paths, ns
+from tests.unit.test_codec import EXAMPLES
 
 pytestmark = pytest.mark.unit
 REAL = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
@@ -93,3 +95,31 @@ def test_every_cell_gets_its_own_tree_and_tab(tmp_path: Path) -> None:
         ] == pytest.approx([0.0, 0.1, 0.2], abs=1e-6)
     assert view.cells == ["left", "right"]
     assert {"left", "right", "left: 3D", "right: 3D"} <= blueprint_names(saved)  # a tab each
+
+
+def test_every_hop_is_counted_once_whichever_end_comes_first() -> None:
+    """A subscriber can get a decision before the prediction it was made from (they travel on
+    different keys: a real run's recording had one); each hop is still counted, once, with the
+    same seconds as in publication order."""
+    def example(kind: type[Message]) -> Message:
+        return next(e for e in EXAMPLES if isinstance(e, kind))
+
+    def at(kind: type[Message], recv_wall: float, pub_wall: float) -> Message:
+        walls = {"frame_wall": 100.0, "recv_wall": recv_wall, "pub_wall": pub_wall}
+        return example(kind).model_copy(update=walls)
+
+    prediction = at(HandPrediction, 100.001, 100.002)
+    decision = at(TargetDecision, 100.0025, 100.004)
+    state = at(RobotState, 100.0045, 100.007)
+    expected = {
+        "tracker_to_predictor": 0.001,
+        "predictor_to_selector": 0.002,
+        "selector_to_executor": 0.0005,
+        "end_to_end": 0.007,
+    }
+    orders = ((prediction, decision, state), (decision, prediction, state), (state, decision, prediction))
+    for order in orders:
+        hops = Hops()
+        done = [hop for m in order for hop in hops.add(m)]
+        assert sorted(h for h, _ in done) == sorted(HOPS), order
+        assert dict(done) == pytest.approx(expected, abs=1e-9), [type(m).__name__ for m in order]
