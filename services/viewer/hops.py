@@ -26,18 +26,23 @@ class _Hop:
         self._ends: OrderedDict[int, float] = OrderedDict()
 
     def start(self, frame_seq: int, wall: float) -> float | None:
-        end = self._ends.pop(frame_seq, None)
-        if end is not None:
-            return end - wall
-        _remember(self._starts, frame_seq, wall)
-        return None
+        end = _meet(self._starts, self._ends, frame_seq, wall)
+        return None if end is None else end - wall
 
     def end(self, frame_seq: int, wall: float) -> float | None:
-        start = self._starts.pop(frame_seq, None)
-        if start is not None:
-            return wall - start
-        _remember(self._ends, frame_seq, wall)
-        return None
+        start = _meet(self._ends, self._starts, frame_seq, wall)
+        return None if start is None else wall - start
+
+
+def _meet(
+    mine: OrderedDict[int, float], theirs: OrderedDict[int, float], frame_seq: int, wall: float
+) -> float | None:
+    """The other end's wall time, if it came first (taken: a hop completes once); else ``wall``
+    waits among ``mine``."""
+    other = theirs.pop(frame_seq, None)
+    if other is None:
+        _remember(mine, frame_seq, wall)
+    return other
 
 
 def _remember(book: OrderedDict[int, float], frame_seq: int, wall: float) -> None:
