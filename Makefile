@@ -135,6 +135,8 @@ bench: library
 	for b in local ray; do $(BIN)/hapticflow eval --sweep r=0.1,0.2,0.3 window=1.0,1.5,2.0,2.5 \
 	  --strategies STD,STG --executor-mode complete --backend $$b --fresh --out run/sweep-$$b \
 	  --json $(BENCH)/sweep-$$b.json || exit 1; done
+	$(BIN)/hapticflow tune --param commit_p=0.5:0.95 --param release_p=0.05:0.45 --param hold_rest_p=0.2:0.8 \
+	  --budget 27 --against-grid --fresh --out run/tune --json $(BENCH)/tune.json
 	$(BIN)/hapticflow report readme
 
 # The README's generated tables from results/ (`--check` fails where the README differs).

@@ -464,6 +464,81 @@ def eval_cmd(
         raise typer.Exit(1)
 
 
+@app.command("tune")
+def tune_cmd(
+    sessions: Annotated[
+        list[Path] | None, typer.Argument(help="Session files, MCAP or tracker CSV (default: all bundled).")
+    ] = None,
+    param: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="NAME=LO:HI[:STEP] (step 0.01 unless given) or NAME=A,B, NAME a --sweep setting; repeat."
+        ),
+    ] = None,
+    strategy: Annotated[str, typer.Option(help="The strategy whose settings are searched.")] = "STG",
+    executor_mode: Annotated[str, typer.Option(help="complete or preempt.")] = "complete",
+    objective: Annotated[
+        str, typer.Option(help="Td or Tr (mean, lower is better; never reached: the trial's length) or Dh.")
+    ] = "Tr",
+    min_dh: Annotated[
+        float | None, typer.Option(help="Feasible only with a mean prop-to-person distance Dh of this, m.")
+    ] = None,
+    budget: Annotated[int, typer.Option(help="Settings to evaluate.")] = 16,
+    batch: Annotated[
+        int | None, typer.Option(help="Settings asked for at once (default: --workers).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="The sampler's seed.")] = 0,
+    against_grid: Annotated[
+        bool, typer.Option(help="Also run the evenly spaced grid of the same budget, and compare.")
+    ] = False,
+    out: Annotated[Path, typer.Option(help="Report folder.")] = Path("run/tune"),
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Local worker processes (default: one per core).")
+    ] = None,
+    backend: Annotated[str, typer.Option(help="'local' or 'ray', as for eval --sweep.")] = "local",
+    address: Annotated[str | None, typer.Option(help="--backend ray: 'auto' or HOST:PORT.")] = None,
+    store: Annotated[
+        Path | None, typer.Option(help="Where finished runs are kept (default: OUT/store).")
+    ] = None,
+    fresh: Annotated[bool, typer.Option(help="Run everything again, ignoring the store.")] = False,
+) -> None:
+    """A strategy's settings searched with Optuna's TPE instead of a grid, on eval --sweep's runs
+    (its backends and store); --against-grid compares with the grid of the same budget."""
+    import os
+
+    from services.evaluation.runs import ALL_STRATEGIES, MODES
+    from services.evaluation.sweep.backends import BACKENDS
+    from services.evaluation.sweep.backends import backend as make_backend
+    from services.evaluation.sweep.score import Objective
+    from services.evaluation.sweep.tune import run_tune
+
+    if strategy not in ALL_STRATEGIES:
+        raise typer.BadParameter(f"--strategy {strategy!r}: one of {', '.join(ALL_STRATEGIES)}")
+    if executor_mode not in MODES:
+        raise typer.BadParameter(f"--executor-mode {executor_mode!r}: one of {', '.join(MODES)}")
+    if objective not in {o.value for o in Objective}:
+        raise typer.BadParameter(f"--objective {objective!r}: one of {', '.join(o.value for o in Objective)}")
+    if backend not in BACKENDS:
+        raise typer.BadParameter(f"--backend {backend!r}: one of {', '.join(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise typer.BadParameter("--address is for --backend ray")
+    if not param:
+        raise typer.BadParameter("--param: at least one, e.g. --param commit_p=0.5:0.95")
+    runner = make_backend(backend, workers, address)
+    try:
+        made = run_tune(
+            list(sessions or []), strategy, executor_mode, param, out, runner, budget=budget,
+            batch=batch or workers or os.cpu_count() or 1, seed=seed, objective=Objective(objective),
+            min_dh=min_dh, against_grid=against_grid, store=store, fresh=fresh, json_out=json_out,
+        )  # fmt: skip
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    typer.echo(made.path.read_text())
+    if made.failed:
+        raise typer.Exit(1)
+
+
 @app.command("export")
 def export_cmd(
     recording: Annotated[Path, typer.Argument(help="A recording or session (MCAP).")],

@@ -19,8 +19,11 @@ STYLE: tuple[dict[str, Any], ...] = (
 )
 
 
-def _save(fig: Any, ax: Any, ylabel: str, out: Path) -> Path:
-    ax.set_xlabel("time since the trial's start (s)")
+def save_axes(
+    fig: Any, ax: Any, ylabel: str, out: Path, xlabel: str = "time since the trial's start (s)"
+) -> Path:
+    """Labelled, legend and grid on, saved, closed."""
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend()
     ax.grid(alpha=0.3)
@@ -44,7 +47,7 @@ def prediction_figure(
     ax.plot(
         [x + horizon_s for x in t], predicted, label=f"predicted, {horizon_s:.2f} s ahead", color="tab:red"
     )
-    return _save(fig, ax, f"hand {axis} (m)", out)
+    return save_axes(fig, ax, f"hand {axis} (m)", out)
 
 
 def _steps(timeline: list[dict[str, Any]], end_t: float) -> tuple[list[float], list[int]]:
@@ -65,7 +68,7 @@ def detection_figure(
         if name in trials:
             ts, ps = _steps(trials[name]["timeline"], end_t)
             ax.plot(ts, ps, label=name, **style)
-    return _save(fig, ax, "detected point", out)
+    return save_axes(fig, ax, "detected point", out)
 
 
 def robot_figure(trials: dict[str, dict[str, Any]], pair: tuple[str, str], end_t: float, out: Path) -> Path:
@@ -92,7 +95,7 @@ def robot_figure(trials: dict[str, dict[str, Any]], pair: tuple[str, str], end_t
         ax.plot(
             ts, ps, label=f"{name} (Tr {trial['Tr']:.2f} s)" if trial["Tr"] is not None else name, **style
         )
-    return _save(fig, ax, "robot at / towards point", out)
+    return save_axes(fig, ax, "robot at / towards point", out)
 
 
 def trial_figures(trials: dict[str, dict[str, Any]], end_t: float, out: Path, mode: str) -> list[Path]:

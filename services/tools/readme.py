@@ -553,6 +553,44 @@ def sweep_cost(src: Source) -> str:
     return "\n".join(text)
 
 
+def tune_against_grid(src: Source) -> str:
+    r = src.json("tune.json")
+    name, unit = r["objective"], "s" if r["objective"] in ("Td", "Tr") else "m"
+    scores = [row["score"] for row in r["settings"] if row["score"] is not None]
+
+    def winner(source: str) -> str:
+        b = r["best"][source]
+        if b is None:
+            return f"{source}: none feasible"
+        setting = " ".join(f"{k}={v}" for k, v in b["setting"].items())
+        return f"{source} **{b['value']:.3f} {unit}** (its setting no. {b['index']}, `{setting}`)"
+
+    marks = sorted({max(1, r["budget"] // 3), max(1, 2 * r["budget"] // 3), r["budget"]})
+    curves = "; ".join(
+        f"{source} "
+        + " / ".join(f"{c[m - 1]:.3f}" if m <= len(c) and c[m - 1] is not None else "–" for m in marks)
+        for source, c in r["best_so_far"].items()
+    )
+    text = [
+        f"{r['strategy']} ({r['mode']}) on {len(r['sessions'])} sessions, {r['budget']} settings of "
+        f"{', '.join(f'`{p}`' for p in r['space'])}, mean {name} ({'lower' if unit == 's' else 'higher'} "
+        f"is better; a trial never reached counts as its length). Best found: {winner('tune')}; "
+        + (f"{winner('grid')} (in the grid's order, the last range fastest). " if "grid" in r["best"] else "")
+        + (
+            f"The services' defaults: {d['value']:.3f} {unit}. "
+            if (d := r["best"].get("defaults")) is not None
+            else ""
+        )
+        + f"Best so far after {' / '.join(map(str, marks))} settings: {curves}. Over every setting "
+        f"evaluated the mean ranged {min(scores):.3f}–{max(scores):.3f} {unit}. Wall time: "
+        + ", ".join(f"{source} {s:.0f} s" for source, s in r["wall_s"].items())
+        + f" ({r['batch']} settings at a time).",
+        "",
+        made_by(r),
+    ]
+    return "\n".join(text)
+
+
 def scene_cost(src: Source) -> str:
     off, on = src.json("latency-no-scene.json"), src.json("latency-scene.json")
     per_frame = [1e3 * r["recorder_cpu_s"] / r["frames"] for r in (off, on)]
@@ -617,6 +655,7 @@ RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
     "scene": (("results/bench/latency-no-scene.json", "results/bench/latency-scene.json"), scene_cost),
     "view": (("results/bench/view.json",), view),
     "sweep": (("results/bench/sweep-local.json", "results/bench/sweep-ray.json"), sweep_cost),
+    "tune": (("results/bench/tune.json",), tune_against_grid),
 }
 
 

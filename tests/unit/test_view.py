@@ -101,6 +101,7 @@ def test_every_hop_is_counted_once_whichever_end_comes_first() -> None:
     """A subscriber can get a decision before the prediction it was made from (they travel on
     different keys: a real run's recording had one); each hop is still counted, once, with the
     same seconds as in publication order."""
+
     def example(kind: type[Message]) -> Message:
         return next(e for e in EXAMPLES if isinstance(e, kind))
 

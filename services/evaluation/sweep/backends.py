@@ -4,6 +4,8 @@ Either way a worker process keeps the chain of cores it built for the tasks that
 (``inprocess``'s per-process cache), and each result comes back as it finishes. On Ray every task
 is a Ray task (one CPU each; a task lost with its node is run again, up to ``RAY_RETRIES`` times);
 the sessions go through Ray's object store, so a node needs the project installed, not the files.
+Inside ``held()`` the workers (or the connection to Ray) last across ``run`` calls, so a caller
+running batch after batch (``hapticflow tune``) pays their start once.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import traceback
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -44,6 +47,8 @@ class Backend(Protocol):
 
     def run(self, tasks: Sequence[tuple[SweepTask, Path]], version: str) -> Iterator[Outcome]: ...
 
+    def held(self) -> AbstractContextManager[None]: ...
+
 
 def _worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
@@ -70,6 +75,24 @@ class LocalBackend:
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = max(1, workers or os.cpu_count() or 1)
+        self._pool: ProcessPoolExecutor | None = None
+        self._holders = 0
+
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        """One pool of workers for every ``run`` inside the block (shut down as it ends)."""
+        self._holders += 1
+        try:
+            yield
+        finally:
+            self._holders -= 1
+            if not self._holders:
+                self._drop_pool()
+
+    def _drop_pool(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
     def run(self, tasks: Sequence[tuple[SweepTask, Path]], version: str) -> Iterator[Outcome]:
         """As each finishes. A worker that dies (a crash, the OOM killer) breaks the pool and every
@@ -77,32 +100,38 @@ class LocalBackend:
         so one death does not fail the rest of the sweep."""
         attempts: dict[SweepTask, int] = {}
         todo = list(tasks)
-        while todo:
-            pool = ProcessPoolExecutor(min(self.workers, len(todo)))
-            pending: dict[Future[TaskResult], tuple[SweepTask, Path]] = {
-                pool.submit(_local_task, task, path): (task, path) for task, path in todo
-            }
-            todo = []
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in done:
-                        task, path = pending.pop(future)
-                        try:
-                            yield task, future.result()
-                        except BrokenProcessPool:  # this task's worker, or another's, died
-                            attempts[task] = attempts.get(task, 0) + 1
-                            if attempts[task] < LOCAL_ATTEMPTS:
-                                todo.append((task, path))
-                            else:
-                                yield (
-                                    task,
-                                    Failure(f"its worker died {attempts[task]} times (BrokenProcessPool)"),
-                                )
-                        except Exception as exc:  # the task's own: listed, the sweep goes on
-                            yield task, Failure(_one_line(exc))
-            finally:  # a consumer that stops early leaves no task running or queued
-                pool.shutdown(wait=True, cancel_futures=True)
+        with self.held():
+            while todo:
+                if self._pool is None:  # held for later runs too: every worker, else no idle one
+                    size = self.workers if self._holders > 1 else min(self.workers, len(todo))
+                    self._pool = ProcessPoolExecutor(size)
+                pending: dict[Future[TaskResult], tuple[SweepTask, Path]] = {
+                    self._pool.submit(_local_task, task, path): (task, path) for task, path in todo
+                }
+                todo = []
+                try:
+                    while pending:
+                        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                        for future in done:
+                            task, path = pending.pop(future)
+                            try:
+                                yield task, future.result()
+                            except BrokenProcessPool:  # this task's worker, or another's, died
+                                attempts[task] = attempts.get(task, 0) + 1
+                                if attempts[task] < LOCAL_ATTEMPTS:
+                                    todo.append((task, path))
+                                else:
+                                    yield (
+                                        task,
+                                        Failure(
+                                            f"its worker died {attempts[task]} times (BrokenProcessPool)"
+                                        ),
+                                    )
+                            except Exception as exc:  # the task's own: listed, the sweep goes on
+                                yield task, Failure(_one_line(exc))
+                finally:  # broken, or a consumer that stopped early: no task left running or queued
+                    if todo or pending:
+                        self._drop_pool()
 
 
 def _session_file(sha256: str, content: bytes) -> Path:
@@ -131,9 +160,10 @@ class RayBackend:
         # None: a local Ray instance of this machine's cores; "auto": the cluster `ray start` joined
         self.address = address
 
-    def run(self, tasks: Sequence[tuple[SweepTask, Path]], version: str) -> Iterator[Outcome]:
-        if not tasks:  # everything came from the store: no cluster needed
-            return
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        """Connected to Ray for the block (a Ray instance of this machine started for it, and
+        stopped after, unless one is already up)."""
         import ray
 
         started_here = not ray.is_initialized()
@@ -151,6 +181,17 @@ class RayBackend:
                     " leave --address out for a Ray instance of this machine"
                 ) from None
         try:
+            yield
+        finally:
+            if started_here:
+                ray.shutdown()
+
+    def run(self, tasks: Sequence[tuple[SweepTask, Path]], version: str) -> Iterator[Outcome]:
+        if not tasks:  # everything came from the store: no cluster needed
+            return
+        import ray
+
+        with self.held():
             remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(_ray_task)
             contents: dict[str, Any] = {}
             pending: dict[Any, SweepTask] = {}
@@ -170,9 +211,6 @@ class RayBackend:
                             task,
                             Failure(_one_line(cause) if isinstance(cause, BaseException) else _one_line(exc)),
                         )
-        finally:
-            if started_here:
-                ray.shutdown()
 
 
 def backend(name: BackendName, workers: int | None = None, address: str | None = None) -> Backend:

@@ -103,6 +103,7 @@ def execute(
     store: ResultStore,
     fresh: bool,
     console: Console,
+    description: str = "sweep",
 ) -> tuple[dict[SweepTask, TaskResult], dict[SweepTask, str], int]:
     """Every task's result (from the store, or run now and stored), the failures, and how many ran."""
     version = code_version()
@@ -117,7 +118,9 @@ def execute(
     missing = [(t, p) for t, p in tasks if t not in results]
     failures: dict[SweepTask, str] = {}
     with _progress(console) as progress:
-        bar = progress.add_task(f"sweep ({backend.name})", total=len(tasks), completed=len(results), failed=0)
+        bar = progress.add_task(
+            f"{description} ({backend.name})", total=len(tasks), completed=len(results), failed=0
+        )
         for task, outcome in backend.run(missing, version) if missing else ():
             if isinstance(outcome, Failure):
                 failures[task] = outcome.error
