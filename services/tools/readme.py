@@ -575,13 +575,14 @@ def tune_against_grid(src: Source) -> str:
         f"{r['strategy']} ({r['mode']}) on {len(r['sessions'])} sessions, {r['budget']} settings of "
         f"{', '.join(f'`{p}`' for p in r['space'])}, mean {name} ({'lower' if unit == 's' else 'higher'} "
         f"is better; a trial never reached counts as its length). Best found: {winner('tune')}; "
-        + (f"{winner('grid')} (in the grid's order, the last range fastest). " if "grid" in r["best"] else "")
+        + (f"{winner('grid')}. " if "grid" in r["best"] else "")
         + (
             f"The services' defaults: {d['value']:.3f} {unit}. "
             if (d := r["best"].get("defaults")) is not None
             else ""
         )
-        + f"Best so far after {' / '.join(map(str, marks))} settings: {curves}. Over every setting "
+        + f"Best so far after {' / '.join(map(str, marks))} settings (the grid in product order, the "
+        f"last range varying fastest): {curves}. Over every setting "
         f"evaluated the mean ranged {min(scores):.3f}–{max(scores):.3f} {unit}. Wall time: "
         + ", ".join(f"{source} {s:.0f} s" for source, s in r["wall_s"].items())
         + f" ({r['batch']} settings at a time).",

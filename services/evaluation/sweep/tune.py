@@ -267,7 +267,7 @@ def run_tune(
         "",
         f"{budget} settings searched with Optuna's TPE (seed {seed}, {batch} at a time) over "
         + ", ".join(setting_label(((d.name, _span_text(d)),)) for d in space)
-        + f" on {len(sessions)} sessions"
+        + f" on {len(sessions)} session{'' if len(sessions) == 1 else 's'}"
         + ("" if min_dh is None else f"; feasible only with mean Dh ≥ {min_dh} m")
         + "; a trial never reached counts as its duration."
         + (f" Against the evenly spaced grid of {len(evaluated['grid'])}." if "grid" in evaluated else ""),
