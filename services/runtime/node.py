@@ -12,7 +12,8 @@ and publisher with ``SeqGuard``, ``seq.py``), and a restart is a new publisher t
 not a seq of 0. A service serving ``*`` holds at most ``max_cells`` cells (``CellMap``,
 ``cells.py``): a message for one more is rejected (``cell_limit``); a cell idle for
 ``idle_cell_s`` is forgotten and the callbacks registered with ``on_cell_expired`` free what the
-service kept for it; the freed memory goes back to the system once per batch of forgotten cells.
+service kept for it; the freed memory goes back to the system at the next sweep (at most once a
+second).
 """
 
 from __future__ import annotations
@@ -205,6 +206,7 @@ class Node:
         self._seq = SeqGuard(max(64, 4 * settings.max_cells))
         self.cells: CellMap[None] = CellMap(settings.max_cells, settings.idle_cell_s)  # serving "*"
         self._cell_expired: list[Callable[[str], None]] = []
+        self._cells_freed = False  # cells forgotten since the last sweep: their memory goes back then
         self._cell_publishers: dict[str, dict[str, Publisher[Any]]] = {}  # cell → stream suffix → it
         self.cells_refused = 0  # messages refused for a cell beyond max_cells
         self._next_sweep = 0.0
@@ -344,6 +346,9 @@ class Node:
         self._next_sweep = now + min(SWEEP_S, self.settings.idle_cell_s / 4)
         self._expire_cells(now)
         self._seq.expire(time.time())
+        if self._cells_freed:  # once a sweep, however many were forgotten since (on admission too)
+            self._cells_freed = False
+            return_freed_memory()
 
     def _expire_cells(self, now: float) -> None:
         expired = self.cells.expire(now)
@@ -356,7 +361,7 @@ class Node:
                 except Exception:  # a core's bug must not stop the service
                     self.log.exception("forgetting idle cell %s failed", cell)
         if expired:
-            return_freed_memory()  # once per batch: what the forgotten cells held goes back
+            self._cells_freed = True
             self.log.info(
                 "%d idle cells forgotten (no message for %.0f s), %d held",
                 len(expired),

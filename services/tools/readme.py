@@ -556,7 +556,7 @@ def sweep_cost(src: Source) -> str:
 def tune_against_grid(src: Source) -> str:
     r = src.json("tune.json")
     name, unit = r["objective"], "s" if r["objective"] in ("Td", "Tr") else "m"
-    scores = [row["score"] for row in r["settings"] if row["score"] is not None]
+    scores = [row["score"] for row in r["settings"] if row["score"] is not None] or [float("nan")]
 
     def winner(source: str) -> str:
         b = r["best"][source]

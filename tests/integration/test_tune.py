@@ -1,6 +1,6 @@
-"""``hapticflow tune`` through its command: the search and the grid of the same budget share the
-sweep's store (its best setting's score is the mean ``eval --sweep`` gives that setting, read from
-that store), a second start runs nothing, and a setting the selector refuses is listed, not fatal."""
+"""``hapticflow tune`` through its command: its runs are the sweep's (its best setting's score is
+the mean ``eval --sweep`` gives that setting, read from the tune's store), a second start runs
+nothing, and a setting the selector refuses is listed, not fatal."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def tune(out: Path, *args: str) -> subprocess.CompletedProcess[str]:
     )  # fmt: skip
 
 
-def test_a_tune_and_its_grid_share_the_sweeps_store_and_start_again_from_it(tmp_path: Path) -> None:
+def test_a_tune_starts_again_from_its_store_and_eval_sweep_reads_its_runs_there(tmp_path: Path) -> None:
     out = tmp_path / "tune"
     done = tune(out, *SPACE, "--against-grid", "--json", str(out / "tune.json"))
     assert done.returncode == 0, done.stderr[-3000:]

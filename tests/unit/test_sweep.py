@@ -9,6 +9,7 @@ import pytest
 from services.evaluation.sweep.store import ResultStore, code_version
 from services.evaluation.sweep.summary import means, runs_table, summary_rows
 from services.evaluation.sweep.tasks import SweepTask
+from tests.conftest import wait_until
 
 pytestmark = pytest.mark.unit
 
@@ -105,3 +106,32 @@ def test_a_stored_result_takes_the_names_of_the_sweep_that_reads_it() -> None:
         "executor_mode": "complete",
         "Td": 1.5,
     }
+
+
+def test_a_held_pool_serves_every_run_and_one_whose_workers_died_is_replaced(tmp_path: Path) -> None:
+    """Inside ``held()`` the runs share one pool of workers (their caches with it); a pool whose
+    workers died between two runs is not reused broken: the next run gets a new one."""
+    import os
+    import signal
+
+    from services.evaluation.sweep.backends import Failure, LocalBackend
+
+    backend = LocalBackend(workers=2)
+    work = [(task(), tmp_path / "missing.mcap")]  # fails at once in its worker: no session there
+    outcomes = []
+    with backend.held():
+        outcomes += list(backend.run(work, "v"))
+        pool = backend._pool
+        assert pool is not None
+        outcomes += list(backend.run(work, "v"))
+        assert backend._pool is pool
+        for process in list(pool._processes.values()):
+            assert process.pid is not None
+            os.kill(process.pid, signal.SIGKILL)
+        wait_until(lambda: bool(pool._broken), 10, "the pool to see its workers gone")
+        outcomes += list(backend.run(work, "v"))
+        assert backend._pool is not None and backend._pool is not pool
+    assert backend._pool is None  # shut down with the block
+    assert len(outcomes) == 3
+    for _, outcome in outcomes:
+        assert isinstance(outcome, Failure) and "missing.mcap" in outcome.error, outcome

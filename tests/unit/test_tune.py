@@ -3,11 +3,15 @@ the search itself on a known function (no runs)."""
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from pathlib import Path
 
 import pytest
+from rich.console import Console
 
+from services.evaluation.sweep.backends import Outcome
 from services.evaluation.sweep.score import Objective, score
 from services.evaluation.sweep.space import Choice, Span, grid, parse_space
 from services.evaluation.sweep.tasks import Setting
@@ -26,7 +30,8 @@ def test_a_space_is_ranges_and_lists_and_a_bad_item_is_named() -> None:
     for bad, says in [
         ("commit=0.1:0.2", "NAME one of"),
         ("commit_p=0.9:0.5", "LO < HI"),
-        ("commit_p=0.1:0.5:0", "STEP > 0"),
+        ("commit_p=0.1:0.5:0", "0 < STEP"),
+        ("commit_p=0.1:0.5:0.5", "STEP ≤ HI − LO"),
         ("commit_p=0.1:x", "want NAME=LO:HI"),
         ("commit_p=0.1:nan", "finite"),
     ]:
@@ -41,6 +46,10 @@ def test_values_sit_on_the_steps_lattice_with_its_decimals() -> None:
     span = Span("commit_p", 0.5, 0.9, 0.05)
     assert [span.text(v) for v in (0.5, 0.5234, 0.574, 0.9, 0.93)] == ["0.50", "0.50", "0.55", "0.90", "0.90"]
     assert Span("x", 0, 10, 1).text(3.4) == "3"
+    assert Span("x", 0, 1, 0.25).levels(5) == ["0.00", "0.25", "0.50", "0.75", "1.00"]
+    assert Span("x", 0, 10, 2.5).levels(3) == ["0.0", "5.0", "10.0"]
+    assert Span("x", 0.055, 0.1, 0.01).text(0.07) == "0.075"  # low's decimals too, on its lattice
+    assert Span("x", 0, 1.1, 0.4).text(1.1) == "0.8"  # the lattice's last point, not HI
     assert span.levels(3) == ["0.50", "0.70", "0.90"] and span.levels(1) == ["0.70"]
 
 
@@ -120,3 +129,65 @@ def test_the_search_is_seeded_stays_in_the_space_and_closes_in_on_a_bowls_bottom
     # after its 10 random start-up settings TPE asks near the bowl's bottom
     late, early = (sum(math.sqrt(bowl(s)) for s in part) / 10 for part in (first[-10:], first[:10]))
     assert late < 0.75 * early, (late, early)
+
+
+def test_a_search_with_a_safety_floor_ends_on_a_feasible_setting_near_it() -> None:
+    """Lower is better but Dh below 0.8 is infeasible (here Dh = commit_p): the best is the
+    feasible one closest to the floor, and the sampler learns to ask there."""
+    from services.evaluation.sweep.score import Score
+
+    space = parse_space(["commit_p=0.5:0.95"])
+
+    def evaluate(source: str, first: int, settings: Sequence[Setting], what: str) -> list[Evaluated]:
+        out = []
+        for i, s in enumerate(settings):
+            p = float(dict(s)["commit_p"])
+            out.append(Evaluated(source, first + i, s, Score(p, p, p, p >= 0.8, 1, 0)))
+        return out
+
+    runs = search(evaluate, space, budget=30, batch=2, seed=1, min_dh=0.8)
+    found = best(runs)
+    assert found is not None and found.score is not None and found.score.feasible
+    assert 0.8 <= found.score.value <= 0.83, found
+    late = [float(dict(r.setting)["commit_p"]) for r in runs[-10:]]
+    assert sum(abs(p - 0.8) < 0.1 for p in late) >= 5, late
+
+
+def test_a_trial_that_ended_with_no_decision_counts_as_never_reached(tmp_path: Path) -> None:
+    """A run's result lists only the trials with metrics; the score still counts every trial of
+    the session, a missing one at its length (its frames and the held last frame)."""
+    from services.dataio.sessions import SESSIONS_DIR, load_session
+    from services.evaluation.runs import SETTLE_S
+    from services.evaluation.sweep.store import ResultStore, code_version
+    from services.evaluation.sweep.tasks import SweepTask, TaskResult
+    from services.evaluation.sweep.tune import Evaluator, trial_durations
+
+    session = load_session(SESSIONS_DIR / "real" / "kinesis-cc25.mcap")
+    lengths = trial_durations([session], SETTLE_S)[session.path.stem]
+    first, *rest = session.trials
+    assert len(lengths) == len(session.trials) > 1
+    frames = [f.stamp for f in session.frames if f.trial == first.trial]
+    assert lengths[first.trial] == pytest.approx(max(frames) - first.stamp + SETTLE_S, abs=1e-9)
+
+    class OneTrialBackend:
+        name = "fake"
+
+        def held(self) -> contextlib.nullcontext[None]:
+            return contextlib.nullcontext()
+
+        def run(self, tasks: Sequence[tuple[SweepTask, Path]], version: str) -> Iterator[Outcome]:
+            for task, _ in tasks:
+                metrics = {"Tr": 1.0, "Td": 0.5, "Dh": 0.4}
+                trial = {"trial": first.trial, "from_point": 0, "to_point": 1, "metrics": metrics}
+                yield task, TaskResult([trial], len(rest), 0.1, code_version())
+
+    evaluate = Evaluator(
+        [session], "STG", "complete", OneTrialBackend(), ResultStore(tmp_path), Objective.TR, None, True,
+        Console(quiet=True),
+    )  # fmt: skip
+    [made] = evaluate("tune", 1, [(("commit_p", "0.70"),)], "test")
+    assert made.score is not None and made.score.trials == len(session.trials)
+    assert made.score.missed == len(rest)
+    assert made.score.value == pytest.approx(
+        (1.0 + sum(lengths[t.trial] for t in rest)) / len(session.trials)
+    )

@@ -102,13 +102,21 @@ class LocalBackend:
         todo = list(tasks)
         with self.held():
             while todo:
+                reused = self._pool is not None
                 if self._pool is None:  # held for later runs too: every worker, else no idle one
                     size = self.workers if self._holders > 1 else min(self.workers, len(todo))
                     self._pool = ProcessPoolExecutor(size)
-                pending: dict[Future[TaskResult], tuple[SweepTask, Path]] = {
-                    self._pool.submit(_local_task, task, path): (task, path) for task, path in todo
-                }
+                try:
+                    pending: dict[Future[TaskResult], tuple[SweepTask, Path]] = {
+                        self._pool.submit(_local_task, task, path): (task, path) for task, path in todo
+                    }
+                except BrokenProcessPool:  # a held pool's worker died between runs: a new pool
+                    self._drop_pool()
+                    if reused:
+                        continue
+                    raise
                 todo = []
+                broken = False
                 try:
                     while pending:
                         done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -117,6 +125,7 @@ class LocalBackend:
                             try:
                                 yield task, future.result()
                             except BrokenProcessPool:  # this task's worker, or another's, died
+                                broken = True
                                 attempts[task] = attempts.get(task, 0) + 1
                                 if attempts[task] < LOCAL_ATTEMPTS:
                                     todo.append((task, path))
@@ -130,7 +139,7 @@ class LocalBackend:
                             except Exception as exc:  # the task's own: listed, the sweep goes on
                                 yield task, Failure(_one_line(exc))
                 finally:  # broken, or a consumer that stopped early: no task left running or queued
-                    if todo or pending:
+                    if broken or pending:
                         self._drop_pool()
 
 

@@ -11,6 +11,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from decimal import Decimal
 from typing import Protocol
 
 from services.evaluation.sweep.tasks import SWEEP_FLAGS, Setting
@@ -26,10 +27,12 @@ class Span:
     step: float
 
     def text(self, value: float) -> str:
-        """``value`` on the step's lattice from ``low``, with the step's decimals."""
-        snapped = self.low + round((value - self.low) / self.step) * self.step
-        decimals = max(0, -math.floor(math.log10(self.step) + 1e-9))
-        return f"{min(max(snapped, self.low), self.high):.{decimals}f}"
+        """``value`` on the step's lattice from ``low`` (at most ``high``), written with as many
+        decimals as the step and ``low`` have."""
+        top = math.floor((self.high - self.low) / self.step + 1e-9)
+        k = min(max(round((value - self.low) / self.step), 0), top)
+        decimals = max(_decimals(self.step), _decimals(self.low))
+        return f"{self.low + k * self.step:.{decimals}f}"
 
     def levels(self, n: int) -> list[str]:
         """``n`` values evenly spread from ``low`` to ``high`` (the middle one for ``n`` = 1)."""
@@ -47,6 +50,12 @@ class Choice:
 
 
 Dimension = Span | Choice
+
+
+def _decimals(x: float) -> int:
+    """The decimals ``x`` is written with (0.25 → 2, 2.5 → 1, 1.0 → 0, 1e-05 → 5)."""
+    exponent = Decimal(repr(x)).normalize().as_tuple().exponent
+    return max(0, -exponent) if isinstance(exponent, int) else 0
 
 
 class Suggester(Protocol):
@@ -74,13 +83,10 @@ def parse_space(items: Sequence[str]) -> list[Dimension]:
             except ValueError:
                 raise ValueError(f"bad search item {item!r}: {want}") from None
             step = rest[0] if rest else DEFAULT_STEP
-            if (
-                len(parts) > 3
-                or not low < high
-                or not step > 0
-                or not all(map(math.isfinite, (low, high, step)))
-            ):
-                raise ValueError(f"bad search item {item!r}: want LO < HI and STEP > 0, all finite")
+            if len(parts) > 3 or not all(map(math.isfinite, (low, high, step))):
+                raise ValueError(f"bad search item {item!r}: {want}, all finite")
+            if not low < high or not 0 < step <= high - low:
+                raise ValueError(f"bad search item {item!r}: want LO < HI and 0 < STEP ≤ HI − LO")
             space.append(Span(name, low, high, step))
         else:
             space.append(Choice(name, tuple(dict.fromkeys(values.split(",")))))

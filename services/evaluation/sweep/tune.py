@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from rich.console import Console
 from services.dataio.sessions import SessionFile
 from services.evaluation.figures import save_axes
 from services.evaluation.report import markdown
+from services.evaluation.runs import SETTLE_S
 from services.evaluation.sweep.backends import Backend
 from services.evaluation.sweep.run import execute, sweep_tasks
 from services.evaluation.sweep.score import Objective, Score, score
@@ -55,15 +57,16 @@ class TuneReport:
     failed: int
 
 
-def trial_durations(sessions: Sequence[SessionFile]) -> dict[tuple[str, int], float]:
-    """Each trial's length, s: from its start to its last frame (what a never-reached metric counts)."""
-    out: dict[tuple[str, int], float] = {}
+def trial_durations(sessions: Sequence[SessionFile], settle_s: float) -> dict[str, dict[int, float]]:
+    """Per session, each trial's length, s: from its start to its last frame, plus the ``settle_s``
+    its last frame is held for (a robot may still arrive then). What a metric never reached counts."""
+    out: dict[str, dict[int, float]] = {}
     for s in sessions:
         starts = {t.trial: t.stamp for t in s.trials}
+        lengths = out.setdefault(s.path.stem, dict.fromkeys(starts, settle_s))
         for f in s.frames:
             if f.trial in starts:
-                key = (s.path.stem, f.trial)
-                out[key] = max(out.get(key, 0.0), f.stamp - starts[f.trial])
+                lengths[f.trial] = max(lengths[f.trial], f.stamp - starts[f.trial] + settle_s)
     return out
 
 
@@ -85,7 +88,7 @@ class Evaluator:
         self.sessions, self.strategy, self.mode = sessions, strategy, mode
         self.backend, self.store, self.fresh, self.console = backend, store, fresh, console
         self.objective, self.min_dh = objective, min_dh
-        self.durations = trial_durations(sessions)
+        self.durations = trial_durations(sessions, SETTLE_S)
         self.ran = 0
 
     def __call__(self, source: str, first: int, settings: Sequence[Setting], what: str) -> list[Evaluated]:
@@ -99,13 +102,14 @@ class Evaluator:
             if errors:
                 out.append(Evaluated(source, first + i, setting, None, errors[0]))
                 continue
-            trials = [(t.session, trial) for t in mine for trial in results[t].trials]
-            made = score(
-                [trial["metrics"] for _, trial in trials],
-                [self.durations[(session, trial["trial"])] for session, trial in trials],
-                self.objective,
-                self.min_dh,
-            )
+            metrics: list[dict[str, Any]] = []
+            lengths: list[float] = []
+            for t in mine:  # every trial of the session: one that ended with no decision has no metrics
+                had = {trial["trial"]: trial["metrics"] for trial in results[t].trials}
+                for trial, length in self.durations[t.session].items():
+                    metrics.append(had.get(trial, {}))
+                    lengths.append(length)
+            made = score(metrics, lengths, self.objective, self.min_dh)
             out.append(Evaluated(source, first + i, setting, made, "" if made else "no trial had metrics"))
         return out
 
@@ -125,7 +129,10 @@ def search(
     ``min_dh`` a setting below it is infeasible (Optuna's constraints)."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     feasibility = None if min_dh is None else _constraints
-    sampler = optuna.samplers.TPESampler(seed=seed, constraints_func=feasibility)
+    with warnings.catch_warnings():  # constant_liar and constraints_func are marked experimental
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        # constant_liar: the settings of a batch, asked before any is told, are told apart
+        sampler = optuna.samplers.TPESampler(seed=seed, constraints_func=feasibility, constant_liar=True)
     study = optuna.create_study(direction="minimize", sampler=sampler)
     done: list[Evaluated] = []
     while len(done) < budget:
@@ -137,8 +144,9 @@ def search(
                 study.tell(trial, state=optuna.trial.TrialState.FAIL)
             else:
                 dh = result.score.dh
-                shortfall = 0.0 if min_dh is None else min_dh - (dh if dh is not None else 0.0)
-                trial.set_user_attr("constraint", [shortfall])  # ≤ 0: feasible
+                # ≤ 0: feasible; no Dh at all is not (as Score.feasible says)
+                shortfall = 0.0 if min_dh is None else (min_dh - dh if dh is not None else 1.0 + abs(min_dh))
+                trial.set_user_attr("constraint", [shortfall])
                 study.tell(trial, result.score.loss)
             done.append(result)
     return done
@@ -244,17 +252,19 @@ def run_tune(
     )
     evaluated: dict[str, list[Evaluated]] = {}
     wall_s: dict[str, float] = {}
-    with backend.held():  # one pool (or Ray connection) for every batch
-        # the reference: what the services do unless told otherwise
-        evaluated["defaults"] = evaluate("defaults", 1, [()], "the defaults")
-        started = time.monotonic()
-        evaluated["tune"] = search(evaluate, space, budget, batch, seed, min_dh)
-        wall_s["tune"] = time.monotonic() - started
-        if against_grid:
-            started = time.monotonic()
-            settings = grid(space, budget)
-            evaluated["grid"] = evaluate("grid", 1, settings, f"grid of {len(settings)}")
-            wall_s["grid"] = time.monotonic() - started
+    made_now: dict[str, int] = {}  # runs made (not from the store) per source: its wall time's work
+    phases: list[tuple[str, Callable[[], list[Evaluated]]]] = [
+        ("defaults", lambda: evaluate("defaults", 1, [()], "the defaults")),  # the reference
+        ("tune", lambda: search(evaluate, space, budget, batch, seed, min_dh)),
+    ]
+    if against_grid:
+        settings = grid(space, budget)
+        phases.append(("grid", lambda: evaluate("grid", 1, settings, f"grid of {len(settings)}")))
+    with backend.held():  # one pool (or Ray connection) for every batch; its start is the defaults'
+        for source, phase in phases:
+            started, ran = time.monotonic(), evaluate.ran
+            evaluated[source] = phase()
+            wall_s[source], made_now[source] = time.monotonic() - started, evaluate.ran - ran
     everything = [e for source in evaluated.values() for e in source]
     table(everything).write_csv(out / "tune-settings.csv")
     curves = {source: best_so_far(e) for source, e in evaluated.items() if source in SEARCHES}
@@ -277,7 +287,7 @@ def run_tune(
             + [[source, *_row(w)] for source, w in winners.items()]
         ),
         "",
-        "Wall time: " + ", ".join(f"{source} {s:.0f} s" for source, s in wall_s.items())
+        "Wall time: " + ", ".join(f"{src} {s:.0f} s ({made_now[src]} runs made)" for src, s in wall_s.items())
         + f"; {evaluate.ran} runs made now, the rest from the store.",
     ]  # fmt: skip
     if failed:
@@ -303,6 +313,7 @@ def run_tune(
                 "batch": batch,
                 "seed": seed,
                 "wall_s": wall_s,
+                "runs_made": made_now,
                 "best": {s: _best_json(w) for s, w in winners.items()},
                 "best_so_far": {s: [None if v is None else sign * v for v in c] for s, c in curves.items()},
                 "settings": table(everything).to_dicts(),
