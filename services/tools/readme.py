@@ -584,7 +584,7 @@ def tune_against_grid(src: Source) -> str:
         + f"Best so far after {' / '.join(map(str, marks))} settings (the grid in product order, the "
         f"last range varying fastest): {curves}. Over every setting "
         f"evaluated the mean ranged {min(scores):.3f}–{max(scores):.3f} {unit}. Wall time: "
-        + ", ".join(f"{source} {s:.0f} s" for source, s in r["wall_s"].items())
+        + ", ".join(f"{src} {s:.0f} s ({r['runs_made'][src]} runs)" for src, s in r["wall_s"].items())
         + f" ({r['batch']} settings at a time).",
         "",
         made_by(r),
