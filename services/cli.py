@@ -8,9 +8,12 @@ import json
 import signal
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated, cast
+from typing import TYPE_CHECKING, Annotated, cast
 
 import typer
+
+if TYPE_CHECKING:
+    from services.evaluation.sweep.backends import Backend
 
 app = typer.Typer(
     help="hapticflow: encountered-type haptics pipeline over Zenoh.",
@@ -372,6 +375,17 @@ def _names(text: str | None, known: tuple[str, ...], what: str) -> list[str]:
     return names
 
 
+def _sweep_backend(name: str, workers: int | None, address: str | None) -> Backend:
+    """Where eval --sweep's and tune's runs go: ``local`` or ``ray`` (``--address`` only with ray)."""
+    from services.evaluation.sweep.backends import BACKENDS, backend
+
+    if name not in BACKENDS:
+        raise typer.BadParameter(f"--backend {name!r}: one of {', '.join(BACKENDS)}")
+    if address is not None and name != "ray":
+        raise typer.BadParameter("--address is for --backend ray")
+    return backend(name, workers, address)
+
+
 @app.command("eval")
 def eval_cmd(
     sessions: Annotated[
@@ -432,15 +446,9 @@ def eval_cmd(
     if sweep:  # `--sweep r=0.1,0.2 alpha=0.8,1.0`: the items after the first come as arguments
         sweep = [*sweep, *(str(p) for p in paths if "=" in p.name and not p.exists())]
         paths = [p for p in paths if not ("=" in p.name and not p.exists())]
-        from services.evaluation.sweep.backends import BACKENDS
-        from services.evaluation.sweep.backends import backend as make_backend
         from services.evaluation.sweep.run import run_sweep
 
-        if backend not in BACKENDS:
-            raise typer.BadParameter(f"--backend {backend!r}: one of {', '.join(BACKENDS)}")
-        if address is not None and backend != "ray":
-            raise typer.BadParameter("--address is for --backend ray")
-        runner = make_backend(backend, workers, address)
+        runner = _sweep_backend(backend, workers, address)
         made = run_sweep(
             paths, chosen, modes, sweep, out, runner, store=store, fresh=fresh, json_out=json_out,
             make_figures=figures,
@@ -508,8 +516,6 @@ def tune_cmd(
     import os
 
     from services.evaluation.runs import ALL_STRATEGIES, MODES
-    from services.evaluation.sweep.backends import BACKENDS
-    from services.evaluation.sweep.backends import backend as make_backend
     from services.evaluation.sweep.score import Objective
     from services.evaluation.sweep.tune import run_tune
 
@@ -519,13 +525,9 @@ def tune_cmd(
         raise typer.BadParameter(f"--executor-mode {executor_mode!r}: one of {', '.join(MODES)}")
     if objective not in {o.value for o in Objective}:
         raise typer.BadParameter(f"--objective {objective!r}: one of {', '.join(o.value for o in Objective)}")
-    if backend not in BACKENDS:
-        raise typer.BadParameter(f"--backend {backend!r}: one of {', '.join(BACKENDS)}")
-    if address is not None and backend != "ray":
-        raise typer.BadParameter("--address is for --backend ray")
     if not param:
         raise typer.BadParameter("--param: at least one, e.g. --param commit_p=0.5:0.95")
-    runner = make_backend(backend, workers, address)
+    runner = _sweep_backend(backend, workers, address)
     try:
         made = run_tune(
             list(sessions or []), strategy, executor_mode, param, out, runner, budget=budget,

@@ -15,7 +15,7 @@ from services.evaluation.sweep.backends import Outcome
 from services.evaluation.sweep.score import Objective, score
 from services.evaluation.sweep.space import Choice, Span, grid, parse_space
 from services.evaluation.sweep.tasks import Setting
-from services.evaluation.sweep.tune import Evaluated, best, best_so_far, search
+from services.evaluation.sweep.tune import Evaluated, Source, best, best_so_far, search
 
 pytestmark = pytest.mark.unit
 
@@ -83,8 +83,8 @@ def evaluated(losses: Sequence[float | None], feasible: Sequence[bool] | None = 
     out = []
     for i, loss in enumerate(losses):
         ok = True if feasible is None else feasible[i]
-        made = None if loss is None else Score(loss, loss, 0.4, ok, 1, 0)
-        out.append(Evaluated("tune", i + 1, (("r", str(i)),), made))
+        made = None if loss is None else Score(loss, loss, 0.4, 0.0 if ok else 0.1, 1, 0)
+        out.append(Evaluated(Source.TUNE, i + 1, (("r", str(i)),), made))
     return out
 
 
@@ -106,10 +106,10 @@ def test_the_search_is_seeded_stays_in_the_space_and_closes_in_on_a_bowls_bottom
     space = parse_space(["commit_p=0.5:0.95", "release_p=0.05:0.45"])
     asked: list[Setting] = []
 
-    def evaluate(source: str, first: int, settings: Sequence[Setting], what: str) -> list[Evaluated]:
+    def evaluate(source: Source, first: int, settings: Sequence[Setting], what: str) -> list[Evaluated]:
         asked.extend(settings)
         return [
-            Evaluated(source, first + i, s, Score(bowl(s), bowl(s), 0.4, True, 1, 0))
+            Evaluated(source, first + i, s, Score(bowl(s), bowl(s), 0.4, 0.0, 1, 0))
             for i, s in enumerate(settings)
         ]
 
@@ -138,11 +138,11 @@ def test_a_search_with_a_safety_floor_ends_on_a_feasible_setting_near_it() -> No
 
     space = parse_space(["commit_p=0.5:0.95"])
 
-    def evaluate(source: str, first: int, settings: Sequence[Setting], what: str) -> list[Evaluated]:
+    def evaluate(source: Source, first: int, settings: Sequence[Setting], what: str) -> list[Evaluated]:
         out = []
         for i, s in enumerate(settings):
             p = float(dict(s)["commit_p"])
-            out.append(Evaluated(source, first + i, s, Score(p, p, p, p >= 0.8, 1, 0)))
+            out.append(Evaluated(source, first + i, s, Score(p, p, p, 0.8 - p, 1, 0)))
         return out
 
     runs = search(evaluate, space, budget=30, batch=2, seed=1, min_dh=0.8)
@@ -185,7 +185,7 @@ def test_a_trial_that_ended_with_no_decision_counts_as_never_reached(tmp_path: P
         [session], "STG", "complete", OneTrialBackend(), ResultStore(tmp_path), Objective.TR, None, True,
         Console(quiet=True),
     )  # fmt: skip
-    [made] = evaluate("tune", 1, [(("commit_p", "0.70"),)], "test")
+    [made] = evaluate(Source.TUNE, 1, [(("commit_p", "0.70"),)], "test")
     assert made.score is not None and made.score.trials == len(session.trials)
     assert made.score.missed == len(rest)
     assert made.score.value == pytest.approx(

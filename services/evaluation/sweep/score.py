@@ -30,9 +30,13 @@ class Score:
     value: float  # the objective's mean over the trials
     loss: float  # what the search minimises: value, or −value for Dh
     dh: float | None  # mean Dh over the trials that have it
-    feasible: bool
+    shortfall: float  # m the mean Dh is below the floor (≤ 0: feasible; 0 without a floor)
     trials: int
     missed: int  # trials without the objective's metric (counted as their duration for Td/Tr)
+
+    @property
+    def feasible(self) -> bool:
+        return self.shortfall <= 0
 
 
 def score(
@@ -57,5 +61,8 @@ def score(
     if not values:
         return None
     value = statistics.fmean(values)
-    feasible = min_dh is None or (dh is not None and dh >= min_dh)
-    return Score(value, value if objective.minimised else -value, dh, feasible, len(trials), missed)
+    if min_dh is None:
+        shortfall = 0.0
+    else:  # no Dh at all falls short by more than any Dh could
+        shortfall = min_dh - dh if dh is not None else 1.0 + abs(min_dh)
+    return Score(value, value if objective.minimised else -value, dh, shortfall, len(trials), missed)

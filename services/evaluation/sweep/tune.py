@@ -15,6 +15,7 @@ import dataclasses
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,8 @@ import optuna
 import polars as pl
 from rich.console import Console
 
-from services.dataio.sessions import SessionFile
+from schemas.messages import TrackerFrame
+from services.dataio.sessions import SessionFile, trial_events
 from services.evaluation.figures import save_axes
 from services.evaluation.report import markdown
 from services.evaluation.runs import SETTLE_S
@@ -38,12 +40,21 @@ from services.evaluation.sweep.store import ResultStore
 from services.evaluation.sweep.tasks import Setting, setting_label
 from services.provenance import write_json
 
-SEARCHES = ("tune", "grid")  # compared by the best so far; "defaults" is the reference
+
+class Source(StrEnum):
+    """Who chose a setting: the services' defaults (the reference), the search, or the grid."""
+
+    DEFAULTS = "defaults"
+    TUNE = "tune"
+    GRID = "grid"
+
+
+SEARCHES = (Source.TUNE, Source.GRID)  # compared by the best so far
 
 
 @dataclasses.dataclass(frozen=True)
 class Evaluated:
-    source: str  # defaults | tune | grid
+    source: Source
     index: int  # 1-based, in the order this source evaluated its settings
     setting: Setting
     score: Score | None  # None: a run failed, or no trial had metrics
@@ -53,20 +64,20 @@ class Evaluated:
 @dataclasses.dataclass(frozen=True)
 class TuneReport:
     path: Path  # tune.md
-    best: dict[str, Evaluated | None]  # per source
+    best: dict[Source, Evaluated | None]
     failed: int
 
 
 def trial_durations(sessions: Sequence[SessionFile], settle_s: float) -> dict[str, dict[int, float]]:
-    """Per session, each trial's length, s: from its start to its last frame, plus the ``settle_s``
-    its last frame is held for (a robot may still arrive then). What a metric never reached counts."""
+    """Per session, each trial's length as it is replayed (``trial_events``: its frames, then its
+    last frame held ``settle_s``, when a robot may still arrive), s from its start: what a metric
+    never reached counts."""
     out: dict[str, dict[int, float]] = {}
     for s in sessions:
-        starts = {t.trial: t.stamp for t in s.trials}
-        lengths = out.setdefault(s.path.stem, dict.fromkeys(starts, settle_s))
-        for f in s.frames:
-            if f.trial in starts:
-                lengths[f.trial] = max(lengths[f.trial], f.stamp - starts[f.trial] + settle_s)
+        lengths = out.setdefault(s.path.stem, {})
+        for info in s.trials:
+            frames = [e.message for e in trial_events(s, info.trial, settle_s)]
+            lengths[info.trial] = max(m.stamp for m in frames if isinstance(m, TrackerFrame)) - info.stamp
     return out
 
 
@@ -91,7 +102,7 @@ class Evaluator:
         self.durations = trial_durations(sessions, SETTLE_S)
         self.ran = 0
 
-    def __call__(self, source: str, first: int, settings: Sequence[Setting], what: str) -> list[Evaluated]:
+    def __call__(self, source: Source, first: int, settings: Sequence[Setting], what: str) -> list[Evaluated]:
         tasks = sweep_tasks(settings, self.sessions, [self.strategy], [self.mode])
         results, failures, ran = execute(tasks, self.backend, self.store, self.fresh, self.console, what)
         self.ran += ran
@@ -114,7 +125,7 @@ class Evaluator:
         return out
 
 
-Evaluate = Callable[[str, int, Sequence[Setting], str], list[Evaluated]]  # as Evaluator.__call__
+Evaluate = Callable[[Source, int, Sequence[Setting], str], list[Evaluated]]  # as Evaluator.__call__
 
 
 def search(
@@ -139,14 +150,11 @@ def search(
         asked = [study.ask() for _ in range(min(batch, budget - len(done)))]
         settings = [suggest(t, space) for t in asked]
         what = f"tune {len(done) + 1}-{len(done) + len(asked)} of {budget}"
-        for trial, result in zip(asked, evaluate("tune", len(done) + 1, settings, what), strict=True):
+        for trial, result in zip(asked, evaluate(Source.TUNE, len(done) + 1, settings, what), strict=True):
             if result.score is None:
                 study.tell(trial, state=optuna.trial.TrialState.FAIL)
             else:
-                dh = result.score.dh
-                # ≤ 0: feasible; no Dh at all is not (as Score.feasible says)
-                shortfall = 0.0 if min_dh is None else (min_dh - dh if dh is not None else 1.0 + abs(min_dh))
-                trial.set_user_attr("constraint", [shortfall])
+                trial.set_user_attr("constraint", [result.score.shortfall])  # ≤ 0: feasible
                 study.tell(trial, result.score.loss)
             done.append(result)
     return done
@@ -157,13 +165,14 @@ def _constraints(trial: optuna.trial.FrozenTrial) -> Sequence[float]:
 
 
 def best_so_far(evaluated: Sequence[Evaluated]) -> list[float | None]:
-    """After each setting: the best feasible loss yet (None while there is none)."""
-    best: float | None = None
+    """After each setting: the objective's value of the best feasible setting yet (None while there
+    is none)."""
+    best: Score | None = None
     out: list[float | None] = []
     for e in evaluated:
-        if e.score is not None and e.score.feasible and (best is None or e.score.loss < best):
-            best = e.score.loss
-        out.append(best)
+        if e.score is not None and e.score.feasible and (best is None or e.score.loss < best.loss):
+            best = e.score
+        out.append(None if best is None else best.value)
     return out
 
 
@@ -193,11 +202,10 @@ def table(evaluated: Sequence[Evaluated]) -> pl.DataFrame:
     )
 
 
-def figure(curves: dict[str, list[float | None]], objective: Objective, path: Path) -> Path:
+def figure(curves: dict[Source, list[float | None]], objective: Objective, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    sign = 1.0 if objective.minimised else -1.0
     for source, curve in curves.items():
-        points = [(i + 1, sign * v) for i, v in enumerate(curve) if v is not None]
+        points = [(i + 1, v) for i, v in enumerate(curve) if v is not None]
         ax.step([p[0] for p in points], [p[1] for p in points], where="post", label=source, marker=".")
     ylabel = f"best mean {objective.value} so far" + (" (s)" if objective.minimised else " (m)")
     return save_axes(fig, ax, ylabel, path, xlabel="settings evaluated")
@@ -250,16 +258,16 @@ def run_tune(
         fresh,
         console,
     )
-    evaluated: dict[str, list[Evaluated]] = {}
-    wall_s: dict[str, float] = {}
-    made_now: dict[str, int] = {}  # runs made (not from the store) per source: its wall time's work
-    phases: list[tuple[str, Callable[[], list[Evaluated]]]] = [
-        ("defaults", lambda: evaluate("defaults", 1, [()], "the defaults")),  # the reference
-        ("tune", lambda: search(evaluate, space, budget, batch, seed, min_dh)),
+    evaluated: dict[Source, list[Evaluated]] = {}
+    wall_s: dict[Source, float] = {}
+    made_now: dict[Source, int] = {}  # runs made (not from the store) per source: its wall time's work
+    phases: list[tuple[Source, Callable[[], list[Evaluated]]]] = [
+        (Source.DEFAULTS, lambda: evaluate(Source.DEFAULTS, 1, [()], "the defaults")),
+        (Source.TUNE, lambda: search(evaluate, space, budget, batch, seed, min_dh)),
     ]
     if against_grid:
         settings = grid(space, budget)
-        phases.append(("grid", lambda: evaluate("grid", 1, settings, f"grid of {len(settings)}")))
+        phases.append((Source.GRID, lambda: evaluate(Source.GRID, 1, settings, f"grid of {len(settings)}")))
     with backend.held():  # one pool (or Ray connection) for every batch; its start is the defaults'
         for source, phase in phases:
             started, ran = time.monotonic(), evaluate.ran
@@ -280,7 +288,7 @@ def run_tune(
         + f" on {len(sessions)} session{'' if len(sessions) == 1 else 's'}"
         + ("" if min_dh is None else f"; feasible only with mean Dh ≥ {min_dh} m")
         + "; a trial never reached counts as its duration."
-        + (f" Against the evenly spaced grid of {len(evaluated['grid'])}." if "grid" in evaluated else ""),
+        + (f" Against the evenly spaced grid of {len(g)}." if (g := evaluated.get(Source.GRID)) else ""),
         "",
         markdown(
             [["", "setting no.", "best setting", f"mean {objective.value}", "mean Dh", "not reached"]]
@@ -300,7 +308,6 @@ def run_tune(
     path = out / "tune.md"
     path.write_text("\n".join(lines) + "\n")
     if json_out is not None:
-        sign = 1.0 if objective.minimised else -1.0  # a loss back to the objective's value
         write_json(
             {
                 "strategy": strategy,
@@ -315,7 +322,7 @@ def run_tune(
                 "wall_s": wall_s,
                 "runs_made": made_now,
                 "best": {s: _best_json(w) for s, w in winners.items()},
-                "best_so_far": {s: [None if v is None else sign * v for v in c] for s, c in curves.items()},
+                "best_so_far": curves,
                 "settings": table(everything).to_dicts(),
             },
             json_out,
@@ -330,4 +337,9 @@ def _span_text(d: Dimension) -> str:
 def _best_json(e: Evaluated | None) -> dict[str, Any] | None:
     if e is None or e.score is None:
         return None
-    return {"index": e.index, "setting": dict(e.setting), **dataclasses.asdict(e.score)}
+    return {
+        "index": e.index,
+        "setting": dict(e.setting),
+        **dataclasses.asdict(e.score),
+        "feasible": e.score.feasible,
+    }
