@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from services.dataio.sessions import bundled_sessions, load_session
 from services.runtime import Node
 from services.runtime.service import serve
+from services.tracker_bridge.lsl_layout import selectors
 from services.tracker_bridge.plan import ReplayPlan
 from services.tracker_bridge.replays import Link, LiveFeed, PlanReplay, SessionReplay
 from services.tracker_bridge.settings import BridgeSettings
@@ -35,6 +36,11 @@ def build(node: Node, settings: BridgeSettings) -> Callable[[], None] | None:
     if settings.source == "udp":
         senders = check_listen(settings.udp_listen, settings.udp_allow)
         feed = LiveFeed(link, UdpJsonSource(settings.udp_listen, settings.live_session, senders))
+    elif settings.source == "lsl":
+        from services.tracker_bridge.lsl import LslSource  # liblsl is loaded only for an LSL source
+
+        streams, markers = selectors(settings.lsl_streams, settings.lsl_markers)
+        feed = LiveFeed(link, LslSource(streams, markers, settings.live_session, settings.lsl_resolve_s))
     elif plan is not None:
         feed = PlanReplay(link, plan, sessions)
     else:
@@ -48,9 +54,12 @@ def build(node: Node, settings: BridgeSettings) -> Callable[[], None] | None:
 
 
 def prepare(settings: BridgeSettings) -> None:
-    """A live source beyond loopback is refused before the node opens (one line, exit 2)."""
+    """A live source beyond loopback, or LSL streams that name nothing, are refused before the node
+    opens (one line, exit 2)."""
     if settings.source == "udp":
         check_listen(settings.udp_listen, settings.udp_allow)
+    elif settings.source == "lsl":
+        selectors(settings.lsl_streams, settings.lsl_markers)
 
 
 def main(argv: Sequence[str] | None = None) -> None:

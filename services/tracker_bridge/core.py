@@ -11,6 +11,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+from schemas.lsl import TrialMarker
 from schemas.messages import TrackerFrame, TrialInfo
 from services.dataio.samples import SessionEvent, TrackerSample
 
@@ -18,21 +19,32 @@ LOOP_GAP_S = 1.0  # session time between the end of one replayed session and the
 
 
 @dataclass(frozen=True)
-class Reading:
-    """A live source's reading: a sample, or a ``ValueError`` with a ``reason`` for one it could
-    not take (counted, not published), and when it arrived (s, ``time.monotonic``'s clock: the
-    kernel's receive time where the source has it, so a stall of the bridge does not bunch them)."""
+class TrialMark:
+    """A live source's trial marker and the time of the frame it goes with: the trial's first
+    (start) or last (end), on the source's clock."""
 
-    item: TrackerSample | ValueError
+    marker: TrialMarker
+    t: float
+
+
+@dataclass(frozen=True)
+class Reading:
+    """A live source's reading: a sample, a trial's marker, or a ``ValueError`` with a ``reason``
+    for one it could not take (counted, not published), and when it arrived (s,
+    ``time.monotonic``'s clock: the kernel's receive time where the source has it, so a stall of
+    the bridge does not bunch them)."""
+
+    item: TrackerSample | TrialMark | ValueError
     arrived_s: float
 
 
 class LiveSource(Protocol):
-    """What a real tracker implements (an OpenVR poller, a Unity publisher, ...).
+    """What a real tracker implements (an OpenVR poller, a Unity publisher, LSL streams, ...).
 
     ``samples`` yields each reading as it arrives, with ``t`` in seconds on a monotonic clock of
     the source; the bridge publishes it as a frame at once. It yields ``None`` when nothing
-    arrived for a while (so the bridge can check for shutdown). ``udp.UdpJsonSource`` is one.
+    arrived for a while (so the bridge can check for shutdown). ``udp.UdpJsonSource`` is one,
+    ``lsl.LslSource`` another.
     """
 
     session_id: str

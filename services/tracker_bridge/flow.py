@@ -1,5 +1,6 @@
 """The bridge's bookkeeping, in plain values: which frames the executor acknowledged, how late paced
-frames left, a plan's messages grouped into rounds (a live source's readings: ``live_checks.py``).
+frames left, a plan's messages grouped into rounds, a live source's trials (its readings:
+``live_checks.py``).
 No Zenoh, no clock read here."""
 
 from __future__ import annotations
@@ -7,6 +8,9 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
+from schemas.codec import DecodeError, Rejection
+from schemas.lsl import TrialMarker
+from schemas.messages import TrialInfo
 from services.tracker_bridge.core import Outgoing
 
 
@@ -69,3 +73,48 @@ def rounds(interleaved: Iterable[tuple[str, Outgoing]]) -> Iterator[list[tuple[s
         cells.add(cell)
     if round_:
         yield round_
+
+
+@dataclass
+class LiveTrials:
+    """A live source's trials from its markers: the trial its frames belong to, and each
+    marker's ``TrialInfo`` (a start opens a trial, its end closes it with its frame count)."""
+
+    trial: int = 0
+    frames: int = 0
+    seq: int = 0  # of the trial messages published
+    open: bool = False
+
+    def on_frame(self) -> None:
+        self.frames += 1
+
+    def on_marker(
+        self, marker: TrialMarker, *, cell: str, session: str, next_frame: int, stamp: float
+    ) -> TrialInfo | DecodeError:
+        """The trial message of ``marker``, ``next_frame`` the seq the next frame will have; an
+        end that closes no open trial of its number is an error (counted, nothing published)."""
+        if marker.phase == "end" and (not self.open or marker.trial != self.trial):
+            open_one = f"trial {self.trial} is open" if self.open else "no trial is open"
+            return DecodeError(Rejection.OUT_OF_ORDER, f"the end of trial {marker.trial}, but {open_one}")
+        if marker.phase == "start":
+            self.trial, self.frames, self.open = marker.trial, 0, True
+            frame_seq = next_frame
+        else:
+            self.open = False
+            frame_seq = max(next_frame - 1, 0)
+        info = TrialInfo(
+            cell=cell,
+            seq=self.seq,
+            stamp=stamp,
+            frame_seq=frame_seq,
+            phase=marker.phase,
+            session=session,
+            trial=marker.trial,
+            from_point=marker.from_point,
+            to_point=marker.to_point,
+            participant=marker.participant,
+            source=marker.source,
+            frames=self.frames if marker.phase == "end" else 0,
+        )
+        self.seq += 1
+        return info

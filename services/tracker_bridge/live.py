@@ -71,7 +71,7 @@ def _parse(data: bytes) -> Any:
         raise BadSample(Rejection.UNDECODABLE, f"{type(exc).__name__}: {clip(str(exc), 80)}") from None
 
 
-def _vector(value: Any, size: int, name: str) -> tuple[float, ...]:
+def checked_vector(value: Any, size: int, name: str) -> tuple[float, ...]:
     if not isinstance(value, list | tuple) or len(value) != size:
         raise BadSample(Rejection.SCHEMA, clip(f"{name} must be {size} numbers, got {value!r}", DETAIL_CHARS))
     out = []
@@ -98,12 +98,14 @@ def sample_from_datagram(data: bytes) -> TrackerSample:
         raise BadSample(Rejection.SCHEMA, clip(f"unknown fields {sorted(unknown)}", DETAIL_CHARS))
     if "t" not in obj or "hand" not in obj:
         raise BadSample(Rejection.SCHEMA, f"missing {sorted({'t', 'hand'} - set(obj))}")
-    (t,) = _vector([obj["t"]], 1, "t")
+    (t,) = checked_vector([obj["t"]], 1, "t")
     if abs(t) > MAX_ABS_STAMP_S:
         raise BadSample(
             Rejection.SCHEMA, f"t = {t!r} s, beyond any monotonic clock (|t| ≤ {MAX_ABS_STAMP_S:g})"
         )
     fields = {
-        name: _vector(obj[name], size, name) for name, size in OPTIONAL.items() if obj.get(name) is not None
+        name: checked_vector(obj[name], size, name)
+        for name, size in OPTIONAL.items()
+        if obj.get(name) is not None
     }
-    return TrackerSample(t=t, hand=_vector(obj["hand"], 3, "hand"), **fields)  # type: ignore[arg-type]
+    return TrackerSample(t=t, hand=checked_vector(obj["hand"], 3, "hand"), **fields)  # type: ignore[arg-type]

@@ -121,12 +121,21 @@ class LiveClock:
     _runs: list[_Run] = field(default_factory=list)
 
     def check(self, sample: TrackerSample, now: float, admit: Admit = _always) -> Accepted | DecodeError:
-        t, lead = sample.t, sample.t - now
+        judged = self.judge(sample.t, now, admit)
+        if isinstance(judged, DecodeError):
+            return judged
+        stamp, restarted = judged
+        return Accepted(sample, stamp, restarted)
+
+    def judge(self, t: float, now: float, admit: Admit = _always) -> tuple[float, bool] | DecodeError:
+        """A time ``t`` that arrived at ``now``: its published stamp and whether it re-synced the
+        line, or why it is rejected (any stream's clock: a tracker's samples, an LSL stream's)."""
+        lead = t - now
         if self.last_t is None:
             if not admit(t):
                 return _over_rate(t)
             self.last_t, self.lead, self.last_now, self.since = t, lead, now, now
-            return Accepted(sample, t + self.shift)
+            return t + self.shift, False
         best = self.lead - CLOCK_DRIFT * max(now - self.last_now, 0.0)
         bound = WARMUP_LEAD_S if now - self.since < WARMUP_S else MAX_LEAD_S
         if t <= self.last_t:
@@ -141,11 +150,11 @@ class LiveClock:
         else:
             self._runs.clear()  # the live stream goes on: no run beyond it re-syncs
             self.last_t, self.lead, self.last_now = t, max(best, lead), now
-            return Accepted(sample, t + self.shift)
-        return self._toward_resync(sample, now, err)
+            return t + self.shift, False
+        return self._toward_resync(t, now, err)
 
-    def _toward_resync(self, sample: TrackerSample, now: float, err: DecodeError) -> Accepted | DecodeError:
-        t, lead = sample.t, sample.t - now
+    def _toward_resync(self, t: float, now: float, err: DecodeError) -> tuple[float, bool] | DecodeError:
+        lead = t - now
         fitting = [run for run in self._runs if run.extends(t, lead)]
         if not fitting:
             if len(self._runs) >= MAX_RUNS:
@@ -162,7 +171,7 @@ class LiveClock:
         self.last_t, self.lead, self.last_now, self.since = t, run.lead, now, now
         self._runs.clear()
         self.resyncs += 1
-        return Accepted(sample, t + self.shift, restarted=True)
+        return t + self.shift, True
 
 
 def _over_rate(t: float) -> DecodeError:

@@ -16,8 +16,8 @@ from services.dataio.samples import frame_from_sample
 from services.dataio.sessions import SessionFile
 from services.runtime import Node, Received
 from services.runtime.service import CellPublishers
-from services.tracker_bridge.core import LiveSource, Pacer, Replay
-from services.tracker_bridge.flow import Acks, ReplayStats, rounds
+from services.tracker_bridge.core import LiveSource, Pacer, Replay, TrialMark
+from services.tracker_bridge.flow import Acks, LiveTrials, ReplayStats, rounds
 from services.tracker_bridge.live_checks import LiveChecks
 from services.tracker_bridge.plan import ReplayPlan, interleave
 from services.tracker_bridge.settings import BridgeSettings
@@ -184,14 +184,18 @@ class PlanReplay:
 
 
 class LiveFeed:
-    """A live tracker: each sample published as a frame the moment it arrives (one trial, index 0);
-    a reading that does not parse, comes from a sender not allowed, goes back in time, jumps ahead
-    or exceeds the contract's rate is counted as rejected, not published (``live_checks.py``)."""
+    """A live tracker: each sample published as a frame the moment it arrives, in the trial its
+    source's markers say (index 0 without markers); a reading that does not parse, comes from a
+    sender not allowed, goes back in time, jumps ahead or exceeds the contract's rate is counted
+    as rejected, not published (``live_checks.py``), as is a marker out of turn."""
 
     def __init__(self, link: Link, source: LiveSource) -> None:
         self.link, self.source = link, source
         self.frames = link.node.publisher(keys.TRACKER_FRAME)
+        self.trial_infos = link.node.publisher(keys.TRACKER_TRIAL)
         self.checks = LiveChecks.default()
+        self.trials = LiveTrials()
+        self.seq = 0
         link.node.status_extra = self._status
 
     def _status(self) -> dict[str, float | int | str]:
@@ -200,18 +204,38 @@ class LiveFeed:
         kernel_drops = getattr(self.source, "kernel_drops", None)
         if kernel_drops is not None:  # only where the platform reports them
             extra["kernel_drops"] = kernel_drops
+        source_status = getattr(self.source, "status", None)
+        if callable(source_status):
+            extra.update(source_status())
         return extra
+
+    def _mark(self, mark: TrialMark) -> None:
+        node = self.link.node
+        info = self.trials.on_marker(
+            mark.marker,
+            cell=node.cell,
+            session=self.source.session_id,
+            next_frame=self.seq,
+            stamp=mark.t + self.checks.clock.shift,
+        )
+        if isinstance(info, DecodeError):
+            node.reject("live", info)
+            return
+        node.log.info("live trial %d %s (frame %d)", info.trial, info.phase, info.frame_seq)
+        self.trial_infos.put(info)
 
     def run(self) -> None:
         link, node = self.link, self.link.node
         link.wait_for_pipeline()
-        seq = 0
         node.log.info("live source %s ready", type(self.source).__name__)
         for item in self.source.samples():
             if node.stop_event.is_set():
                 break
             node.poll(0)
             if item is None:
+                continue
+            if isinstance(item.item, TrialMark):
+                self._mark(item.item)
                 continue
             judged = self.checks.check(item.item, item.arrived_s)
             if isinstance(judged, DecodeError):
@@ -225,12 +249,13 @@ class LiveFeed:
                 frame_from_sample(
                     judged.sample,
                     cell=node.cell,
-                    seq=seq,
+                    seq=self.seq,
                     session=self.source.session_id,
-                    trial=0,
+                    trial=self.trials.trial,
                     stamp=judged.stamp,
                 )
             )
-            seq += 1
+            self.seq += 1
+            self.trials.on_frame()
             link.stats.frame_sent(None, FRAME_PERIOD_S)
         self.source.close()

@@ -7,9 +7,12 @@ from typing import Literal
 
 from pydantic import Field
 
+from schemas.lsl import DEFAULT_PREFIX, stream_name
 from services.runtime.settings import ServiceSettings, settings_config
 
 DOWNSTREAM = ("predictor", "selector", "executor", "recorder")
+LSL_TRACKER = stream_name(DEFAULT_PREFIX, "tracker")  # where hapticflow lsl-replay plays a session out
+LSL_TRIALS = stream_name(DEFAULT_PREFIX, "trials")
 
 
 class BridgeSettings(ServiceSettings):
@@ -26,8 +29,8 @@ class BridgeSettings(ServiceSettings):
     )
     wait_timeout_s: float = Field(default=60.0, gt=0)
     exit_when_done: bool = True
-    source: Literal["sessions", "udp"] = Field(
-        default="sessions", description="Recorded sessions or a live tracker."
+    source: Literal["sessions", "udp", "lsl"] = Field(
+        default="sessions", description="Recorded sessions, or a live tracker over UDP or LSL."
     )
     udp_listen: str = Field(
         default="127.0.0.1:7460",
@@ -38,5 +41,14 @@ class BridgeSettings(ServiceSettings):
         description="Addresses or networks (ADDRESS[/PREFIX]) the live source takes samples from, besides"
         " loopback; the rest are dropped and counted (sender_refused).",
     )
+    lsl_streams: list[str] = Field(
+        default_factory=lambda: [f"name={LSL_TRACKER}"],
+        description="The LSL tracker streams (name=, type= or source_id=; ';channels=...' maps a stream's"
+        " channels): one carries the hand, others the head or the gaze (schemas/lsl.py).",
+    )
+    lsl_markers: str = Field(
+        default=f"name={LSL_TRIALS}", description="The LSL stream of trial markers ('' for none)."
+    )
+    lsl_resolve_s: float = Field(default=1.0, gt=0, description="Each look for an LSL stream, s.")
     live_session: str = Field(default="live", description="Session id of live frames.")
     plan: Path | None = Field(default=None, description="A replay plan (JSON): trials side by side.")
