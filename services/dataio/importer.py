@@ -24,8 +24,7 @@ import numpy as np
 
 from schemas.timing import FRAME_PERIOD_S
 from services.dataio.errors import BadFile, csv_header, csv_rows, text_file
-from services.dataio.samples import MAX_ABS_STAMP_S, TrackerSample
-from services.dataio.sessions import TrialRecord
+from services.dataio.samples import MAX_ABS_STAMP_S, TrackerSample, TrialRecord
 
 HAND = ("hand_x", "hand_y", "hand_z")
 VEL = ("hand_vx", "hand_vy", "hand_vz")

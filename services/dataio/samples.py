@@ -50,3 +50,15 @@ def frame_from_sample(
         head_orientation=sample.head_orientation,
         gaze_direction=sample.gaze_direction,
     )
+
+
+@dataclass
+class TrialRecord:
+    """One trial's samples and what is known of it: what a session is written from, and what the
+    importers and generators make."""
+
+    samples: list[TrackerSample]
+    from_point: int | None = None
+    to_point: int | None = None
+    participant: str | None = None
+    source: str | None = None

@@ -27,18 +27,9 @@ from services.dataio.mcap_files import (
     read_messages,
     read_metadata,
 )
-from services.dataio.samples import MAX_ABS_STAMP_S, SessionEvent, TrackerSample, frame_from_sample
+from services.dataio.samples import MAX_ABS_STAMP_S, SessionEvent, TrialRecord, frame_from_sample
 
 SESSIONS_DIR = Path(__file__).resolve().parents[2] / "sessions"
-
-
-@dataclass
-class TrialRecord:
-    samples: list[TrackerSample]
-    from_point: int | None = None
-    to_point: int | None = None
-    participant: str | None = None
-    source: str | None = None
 
 
 @dataclass

@@ -14,7 +14,8 @@ matplotlib.use("Agg")  # headless: no display on CI or over SSH
 import matplotlib.pyplot as plt
 from matplotlib.patches import Patch
 
-from services.evaluation.report import ORACLE, profile_of, strategy_order
+from services.evaluation.groups import profile_of, strategy_order
+from services.selector.core import ORACLE
 
 PAIRS = (("STA", "STB"), ("STC", "STD"), ("STE", "STF"))
 STYLE: tuple[dict[str, Any], ...] = (

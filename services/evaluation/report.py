@@ -25,9 +25,9 @@ import numpy as np
 
 from schemas.codec import preview
 from services.dataio.errors import BadFile, text_file
+from services.evaluation.groups import BEYOND, PAPER_PROFILE, Trial, profile_of, strategy_order
 from services.selector.core import ORACLE
 
-Trial = dict[str, Any]
 LOWER_IS_BETTER = {"Td": True, "Tr": True, "Dr": True, "SPd": False, "SPr": False, "Dh": False}
 
 
@@ -75,7 +75,6 @@ IMPROVEMENTS: tuple[tuple[str, str, str, str, float | None], ...] = (
     ("robot time, leaning to safety", "Tr", "STB", "STGS", None),
     ("robot time, the person's wait", "Tr", "STB", "STW", None),
 )
-BEYOND = ("STA", "STB", "STC", "STD", "STE", "STF", "STV", "STG", "STGS", "STW")  # the summary table's rows
 GAZE_SESSIONS = "synthetic-"  # the bundled sessions whose frames carry gaze
 
 
@@ -204,15 +203,9 @@ def _csv(rows: list[list[str]]) -> str:
 
 # -- the person's wait: the robot's arrival (Tr) less the hand's, per speed profile ------------
 
-PAPER_PROFILE = "paper"
 PROFILE_ORDER = (PAPER_PROFILE, "iso15066")  # then any other, by name
 ORACLE_LABEL = f"{ORACLE} (oracle: the final point at the reach's onset)"
 WAIT_COLUMNS = ("median wait s", "p90 wait s", "prop first", "no wait", "limit violations")
-
-
-def profile_of(trial: Trial) -> str:
-    """The speed profile a trial's robot kept; records from before profiles kept the paper's."""
-    return str(trial.get("speed_profile") or PAPER_PROFILE)
 
 
 def paper_trials(trials: Sequence[Trial]) -> list[Trial]:
@@ -225,12 +218,6 @@ def profiles(trials: Sequence[Trial]) -> list[str]:
     """The speed profiles the trials kept: the paper's, ISO/TS 15066's, then the rest by name."""
     present = {profile_of(t) for t in trials}
     return [p for p in PROFILE_ORDER if p in present] + sorted(present - set(PROFILE_ORDER))
-
-
-def strategy_order(trials: Sequence[Trial]) -> list[str]:
-    """The strategies that ran, the report's order first (others by name); ORC is not one."""
-    ran = {str(t["strategy"]) for t in trials} - {ORACLE}
-    return [s for s in BEYOND if s in ran] + sorted(ran - set(BEYOND))
 
 
 @dataclass(frozen=True)

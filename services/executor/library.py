@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 
 from schemas.scene import Scene
-from services.executor.files import write_atomically
 from services.executor.robot import (
     CONTROL_HZ,
     ClearanceBound,
@@ -39,6 +38,7 @@ from services.executor.robot import (
     point_configurations,
     presentation_pose,
 )
+from services.files import write_atomically
 from services.kinematics import ur5
 from services.safety.profiles import (
     DEFAULT_PROFILE,

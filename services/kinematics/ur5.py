@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.executor.files import write_atomically
+from services.files import write_atomically
 
 D = (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823)
 A = (0.0, -0.425, -0.39225, 0.0, 0.0, 0.0)

@@ -30,13 +30,14 @@ import time
 import zlib
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Final, Protocol
 
 import numpy as np
 
 from schemas.codec import Rejection
 from schemas.messages import Vec3
+from services.predictor.prediction import Prediction
 
 
 class InputError(ValueError):
@@ -45,15 +46,6 @@ class InputError(ValueError):
     def __init__(self, reason: Rejection, detail: str) -> None:
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
-
-
-@dataclass(frozen=True)
-class Prediction:
-    valid: bool
-    mean: Vec3
-    variance: Vec3
-    fit_ms: float
-    hyperparameters: dict[str, float] = field(default_factory=dict)
 
 
 class Model(Protocol):

@@ -26,8 +26,8 @@ from scipy.linalg import cho_factor, cho_solve
 from scipy.optimize import minimize
 
 from schemas.messages import Vec3
-from services.predictor.core import Prediction
 from services.predictor.gp.statespace import fit_predict
+from services.predictor.prediction import Prediction
 
 MIN_SAMPLES = 4  # fewer points cannot pin three hyperparameters: hold the last sample
 

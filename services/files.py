@@ -1,4 +1,5 @@
-"""Files other processes may read while this one writes them."""
+"""Files other processes may read while this one writes them (the executor's library cache, the
+kinematics' URDF): shared, so that neither imports the other for it."""
 
 from __future__ import annotations
 
