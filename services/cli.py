@@ -66,6 +66,7 @@ app.command("snapshot")(executor.snapshot_cmd)
 app.command("timeline")(evaluation.timeline_cmd)
 app.command("predict-eval")(evaluation.predict_eval)
 app.command("intent-eval")(evaluation.intent_eval)
+app.command("lsl-replay")(dataio.lsl_replay_cmd)
 app.command("status")(tools.status)
 
 # the groups: each made where its commands live; two take one command from elsewhere

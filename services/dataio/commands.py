@@ -164,3 +164,26 @@ def export_cmd(
         cut = cuts[0]
         kept = "the tables hold those" if cut.messages else "nothing written"
         raise BadFile(cut.path, cut.position, f"{cut.reason} ({kept})")
+
+
+def lsl_replay_cmd(
+    session: Annotated[Path, typer.Argument(help="A recorded session (MCAP).")],
+    prefix: Annotated[
+        str, typer.Option(help="Stream names: PREFIX-tracker (or -hand, -head, -gaze) and PREFIX-trials.")
+    ] = "hapticflow",
+    split: Annotated[
+        bool, typer.Option(help="Hand, head and gaze as three streams, as devices send them.")
+    ] = False,
+    wait: Annotated[float, typer.Option(help="Seconds to wait for every stream to have a consumer.")] = 30.0,
+) -> None:
+    """Play a session out as Lab Streaming Layer streams at its own rate: the tracker's fields
+    (labelled channels, LSL's clock) and the trials as JSON markers, for LabRecorder or
+    ``serve tracker_bridge --source lsl``."""
+    from services.dataio.lsl_replay import play
+
+    played = play(session, prefix=prefix, split=split, wait_s=wait, say=typer.echo)
+    lag = sorted(played.push_lag_s)
+    p99 = lag[min(len(lag) - 1, round(0.99 * (len(lag) - 1)))] if lag else 0.0
+    typer.echo(
+        f"done: {played.frames} frames, {played.markers} markers; pushed late by p99 {p99 * 1e3:.2f} ms"
+    )

@@ -142,3 +142,19 @@ def bench_cells(
     from services.provenance import write_json
 
     typer.echo(write_json(bench(seconds, model, stamps, goal_belief), json_out))
+
+
+@bench_app.command("lsl")
+def bench_lsl(
+    session: Annotated[
+        Path | None, typer.Option(help="Session to play out (default: the real kinesis one).")
+    ] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
+) -> None:
+    """A session played out over LSL into the five processes (--source lsl): what the recorder
+    saw, the latency from the outlet to the frame on the bus, the decisions against a replay."""
+    from services.evaluation.bench_live import default_session
+    from services.evaluation.bench_lsl import bench_lsl as run
+    from services.provenance import write_json
+
+    typer.echo(write_json(run(session or default_session()), json_out))

@@ -238,8 +238,17 @@ class LslSource:
                 return DecodeError(err.reason, f"{opened.desc.name}: {err.detail}")
             self.resampler.add_marker(t, marker)
             return None
+        if len(values) != opened.desc.channel_count:  # liblsl keeps the count: a stream changed under us
+            return DecodeError(
+                Rejection.SCHEMA,
+                f"{opened.desc.name}: {len(values)} channels, not {opened.desc.channel_count}",
+            )
         try:
             fields = opened.layout.values(values)
+            if TrackerField.HAND in fields and fields[TrackerField.HAND] is None:
+                return DecodeError(
+                    Rejection.NON_FINITE, f"{opened.desc.name}: the hand is NaN (tracking lost)"
+                )
             for name, value in fields.items():
                 if value is not None:
                     fields[name] = checked_vector(list(value), len(value), str(name))
