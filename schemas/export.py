@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from schemas.lsl import TrialMarker
 from schemas.messages import REPLY_MODELS, STREAM_MODELS
 from schemas.scene import Scene
 
@@ -19,7 +20,8 @@ def export_json_schemas(out_dir: Path | str) -> list[Path]:
         path = out / f"{model.__name__}.schema.json"
         path.write_text(json.dumps(schema, indent=2, sort_keys=True) + "\n")
         written.append(path)
-    path = out / "Scene.schema.json"
-    path.write_text(json.dumps(Scene.model_json_schema(), indent=2, sort_keys=True) + "\n")
-    written.append(path)
+    for name, plain in (("Scene", Scene), ("TrialMarker", TrialMarker)):  # a file's, an LSL marker's
+        path = out / f"{name}.schema.json"
+        path.write_text(json.dumps(plain.model_json_schema(), indent=2, sort_keys=True) + "\n")
+        written.append(path)
     return written

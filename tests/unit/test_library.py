@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -45,20 +48,34 @@ def test_zone_speeds_and_joint_limits_hold_at_1_khz(library: Library) -> None:
         assert np.abs(joints).max() <= ur5.JOINT_LIMIT_RAD
 
 
-def test_clearance_from_the_human_sphere_holds_at_1_khz_in_simulation(library: Library) -> None:
-    """Every trajectory, every millisecond (~1.2 M placements: about a minute)."""
+def _worst_clearance(
+    segments: list[tuple[tuple[int, int], np.ndarray, np.ndarray, float]],
+) -> tuple[float, tuple[int, int] | None]:
+    """The smallest clearance over ``segments`` (pair, t, q, duration), every millisecond, in a
+    simulation of this process's own."""
     sim = SimUR5(SCENE)
     worst: tuple[float, tuple[int, int] | None] = (np.inf, None)
     try:
-        for pair, seg in library.segments.items():
-            fine = np.arange(0.0, seg.duration_s, 0.001)
-            for row in np.column_stack([np.interp(fine, seg.t, seg.q[:, j]) for j in range(6)]):
+        for pair, t, q, duration_s in segments:
+            fine = np.arange(0.0, duration_s, 0.001)
+            for row in np.column_stack([np.interp(fine, t, q[:, j]) for j in range(6)]):
                 sim.place(row)
                 clearance = sim.human_clearance_m()
                 if clearance < worst[0]:
                     worst = (clearance, pair)
     finally:
         sim.close()
+    return worst
+
+
+def test_clearance_from_the_human_sphere_holds_at_1_khz_in_simulation(library: Library) -> None:
+    """Every trajectory, every millisecond (~1.2 M placements), split over the machine's cores."""
+    segments = [(pair, seg.t, seg.q, seg.duration_s) for pair, seg in library.segments.items()]
+    workers = max(1, min(os.cpu_count() or 1, 4))
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        parts = list(pool.map(_worst_clearance, [segments[i::workers] for i in range(workers)]))
+    worst = min(parts, key=lambda w: w[0])
+    assert sum(len(segments[i::workers]) for i in range(workers)) == len(library.segments)
     print(f"\nsmallest clearance at 1 kHz: {worst[0]:.3f} m on {worst[1]}")
     assert worst[0] >= Limits().min_clearance_m
 
