@@ -84,10 +84,14 @@ up: library $(UP_DEPS)
 	@echo "in Foxglove: open run/recordings/<newest>.mcap with deploy/foxglove/hapticflow.json as the layout"
 	@$(BIN)/supervisord -c $(SUPERVISOR_CONF)
 
-# the tests ride the paper's library (the iso15066 tests build the few segments they need)
+# the tests ride the paper's library (the iso15066 tests build the few segments they need); the
+# pure unit tests run on every core (pytest-xdist), the rest one at a time: they start the
+# processes and hold them to 34 Hz, which a second suite beside them would disturb
+TEST_WORKERS ?= auto
 test: $(STAMP)
 	$(BIN)/hapticflow library --speed-profile paper
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest tests/unit -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest --ignore=tests/unit
 
 # every run of both speed profiles in-process, and through the five processes every strategy and
 # mode on the first session's first 4 trials (their metrics compared trial by trial); eval-full
@@ -136,6 +140,7 @@ bench: library
 	$(BIN)/hapticflow bench replay --pacing acked --inflight 4 --json $(BENCH)/replay-acked-inflight4.json
 	$(BIN)/hapticflow bench replay --pacing realtime --json $(BENCH)/replay-realtime.json
 	$(BIN)/hapticflow bench latency --seconds 600 --json $(BENCH)/latency-10min.json
+	$(BIN)/hapticflow bench lsl --json $(BENCH)/lsl.json
 	$(BIN)/hapticflow bench soak --minutes 10 --json $(BENCH)/soak-10min.json
 	$(BIN)/hapticflow bench latency --seconds 60 --no-scene-3d --json $(BENCH)/latency-no-scene.json
 	$(BIN)/hapticflow bench latency --seconds 60 --json $(BENCH)/latency-scene.json

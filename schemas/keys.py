@@ -29,7 +29,7 @@ from schemas.messages import (
 
 ROOT = "hri"
 DEFAULT_CELL = "cell0"
-SERVICES = ("tracker_bridge", "predictor", "selector", "executor", "recorder")
+SERVICES = ("tracker_bridge", "predictor", "selector", "executor", "recorder", "ros2")
 
 M_co = TypeVar("M_co", bound=Message, covariant=True)
 

@@ -149,20 +149,46 @@ def sessions_convert(
 
 def export_cmd(
     recording: Annotated[Path, typer.Argument(help="A recording or session (MCAP).")],
-    parquet: Annotated[Path, typer.Option("--parquet", help="Folder for one parquet file per stream.")],
+    parquet: Annotated[
+        Path | None, typer.Option("--parquet", help="Folder for one parquet file per stream.")
+    ] = None,
+    rosbag2: Annotated[
+        Path | None,
+        typer.Option("--rosbag2", help="New folder for a rosbag2 bag (MCAP storage, CDR, metadata.yaml)."),
+    ] = None,
+    library: Annotated[
+        Path | None,
+        typer.Option(
+            help="The trajectory library for the bag's segments (run/cache/trajectories-paper.npz)."
+        ),
+    ] = None,
 ) -> None:
-    """A recording as tables: one parquet file per stream, one row per message, typed columns
-    (``services.dataio.tables.read_tables`` gives the same as polars dataframes). Of a recording
-    cut short: the messages before the cut, then where it is (exit 1)."""
+    """A recording as tables (one parquet file per stream, one row per message, typed columns:
+    ``services.dataio.tables.read_tables`` reads them as polars dataframes) and/or as a rosbag2
+    bag (ROS 2's standard types and hapticflow_msgs, read by ``ros2 bag`` and rosbags). Of a
+    recording cut short: the messages before the cut, then where it is (exit 1)."""
     from services.dataio.errors import Truncated
-    from services.dataio.tables import export_parquet
 
+    if parquet is None and rosbag2 is None:
+        raise typer.BadParameter("give --parquet FOLDER, --rosbag2 FOLDER or both")
     cuts: list[Truncated] = []
-    for stream, path in export_parquet(recording, parquet, on_cut=cuts.append).items():
-        typer.echo(f"{stream}: {path}")
+    if parquet is not None:
+        from services.dataio.tables import export_parquet
+
+        for stream, path in export_parquet(recording, parquet, on_cut=cuts.append).items():
+            typer.echo(f"{stream}: {path}")
+    if rosbag2 is not None:
+        from services.dataio.rosbag2_export import export_rosbag2
+
+        try:
+            result = export_rosbag2(recording, rosbag2, library=library, on_cut=cuts.append)
+        except FileExistsError as exc:
+            raise typer.BadParameter(str(exc)) from None
+        for line in result.lines():
+            typer.echo(line)
     if cuts:
         cut = cuts[0]
-        kept = "the tables hold those" if cut.messages else "nothing written"
+        kept = "what came before it is written" if cut.messages else "nothing written"
         raise BadFile(cut.path, cut.position, f"{cut.reason} ({kept})")
 
 

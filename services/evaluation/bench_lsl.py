@@ -6,7 +6,9 @@ command given, such as ``hapticflow lsl-replay``). Reported: what the recorder s
 its frames, their rate), the latency from the outlet to the frame on the bus (LSL's timestamps and
 the subscriber's receive time are one machine's ``time.monotonic`` clock), and the decisions
 compared frame by frame with the services' cores replaying the same session in one process
-(``inprocess.session_messages``: each trial from a robot at rest).
+(``inprocess.session_messages``: each trial from a robot at rest). Beside them the ros2 adapter:
+every payload it puts is decoded by rosbags as its topic's type, and the recording is exported as
+a rosbag2 bag and read back by rosbags, its messages per topic against the recording's.
 """
 
 from __future__ import annotations
@@ -25,15 +27,20 @@ from schemas import keys
 from schemas.codec import decode
 from schemas.lsl import stream_name
 from schemas.messages import Message, TargetDecision, TrackerFrame, TrialInfo, TrialSummary
+from schemas.ros2 import topics
+from schemas.ros2.typestore import from_cdr
 from services.dataio.lsl_replay import play
 from services.dataio.mcap_files import stream_messages
+from services.dataio.rosbag2_export import export_rosbag2
 from services.dataio.sessions import load_session
 from services.evaluation.bench_live import _percentile
 from services.evaluation.chain import ServiceArgs
 from services.evaluation.inprocess import session_messages
+from services.executor.library import DEFAULT_CACHE
 from services.runtime import open_session
 from services.stack import Stack, free_endpoint
 
+LIBRARY = DEFAULT_CACHE / "trajectories-paper.npz"  # `hapticflow library` links the paper profile's
 Player = Callable[[Path, str], None]  # plays a session out on LSL streams named by the prefix
 
 
@@ -116,6 +123,7 @@ def bench_lsl(session: Path, player: Player = play_in_process, timeout_s: float 
         stack.start("selector", "selector", *connect)
         stack.start("executor", "executor", *connect, "--clock", "wall")
         stack.start("recorder", "recorder", *connect, "--out-file", str(recording))
+        stack.start("ros2", "ros2", *connect, "--library", str(LIBRARY))
         stack.start(
             "bridge", "tracker_bridge", *connect, "--source", "lsl",
             "--lsl-streams", f'["name={stream_name(prefix, "tracker")}"]',
@@ -129,9 +137,13 @@ def bench_lsl(session: Path, player: Player = play_in_process, timeout_s: float 
                 arrivals.append(now - decode(sample.payload.to_bytes(), TrackerFrame).stamp)
 
             zsession.declare_subscriber(keys.TRACKER_FRAME.key(keys.DEFAULT_CELL), on_frame)
-            _wait(
-                lambda: "live source LslSource ready" in stack.log("bridge"), timeout_s, stack, "the pipeline"
+            ros_out: list[tuple[str, bytes]] = []  # what the ros2 adapter put, for a ROS side
+            zsession.declare_subscriber(
+                f"{topics.ROOT}/{keys.DEFAULT_CELL}/**",
+                lambda sample: ros_out.append((str(sample.key_expr), sample.payload.to_bytes())),
             )
+            ready = ("live source LslSource ready", "bridge"), ("publishing under", "ros2")
+            _wait(lambda: all(line in stack.log(n) for line, n in ready), timeout_s, stack, "the pipeline")
             started = time.monotonic()
             player(session, prefix)
             played_s = time.monotonic() - started
@@ -141,6 +153,7 @@ def bench_lsl(session: Path, player: Player = play_in_process, timeout_s: float 
             )
             stack.stop("recorder")
         recorded = [m for _, m in stream_messages(recording)]
+        bag = bag_counts(recording, Path(tmp) / "bag")
     summaries = [m for m in recorded if isinstance(m, TrialSummary)]
     reference = reference_decisions(session)
     counts = Counter(type(m).__name__ for m in recorded)
@@ -168,7 +181,42 @@ def bench_lsl(session: Path, player: Player = play_in_process, timeout_s: float 
         },
         "messages": dict(sorted(counts.items())),
         "decisions": agreement(decisions_by_trial(recorded), reference),
+        "ros2_out": decoded_counts(ros_out),
+        "rosbag2": bag | {"recording": dict(sorted(Counter(m_stream(m) for m in recorded).items()))},
     }
+
+
+def m_stream(message: Message) -> str:
+    """The stream a recorded message came on (its model's, as the bag's custom topics name it)."""
+    return next(s.suffix for s in keys.STREAMS if isinstance(message, s.model))
+
+
+def decoded_counts(payloads: list[tuple[str, bytes]]) -> dict[str, Any]:
+    """Each payload decoded by rosbags' CDR deserializer as the type of its topic: counts per topic."""
+    prefix = f"{topics.ROOT}/{keys.DEFAULT_CELL}/"
+    decoded: Counter[str] = Counter()
+    failed: Counter[str] = Counter()
+    for key, payload in payloads:
+        name = key.removeprefix(prefix)
+        typename = topics.type_of(name)
+        try:
+            if typename is None:
+                raise ValueError(f"no type for {key}")
+            from_cdr(payload, typename)
+            decoded[name] += 1
+        except Exception:  # rosbags' error for bytes that are not the type: counted, shown
+            failed[name] += 1
+    return {"payloads": len(payloads), "by_topic": dict(sorted(decoded.items())), "undecodable": dict(failed)}
+
+
+def bag_counts(recording: Path, out: Path) -> dict[str, Any]:
+    """``recording`` exported as a rosbag2 bag and read back with rosbags: messages per topic."""
+    from rosbags.rosbag2 import Reader
+
+    export_rosbag2(recording, out, library=LIBRARY)
+    with Reader(out) as reader:
+        by_topic = {c.topic: c.msgcount for c in reader.connections}
+    return {"messages": sum(by_topic.values()), "by_topic": dict(sorted(by_topic.items()))}
 
 
 def _wait(condition: Callable[[], bool], timeout_s: float, stack: Stack, what: str) -> None:

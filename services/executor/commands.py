@@ -21,12 +21,23 @@ def library_cmd(
 ) -> None:
     """Build (or load from the cache) the executor's trajectory library and summarise it."""
     from schemas.scene import DEFAULT_SCENE, load_scene
-    from services.executor.library import DEFAULT_CACHE, limits_for, load_or_build, summary, summary_figures
+    from services.executor.library import (
+        DEFAULT_CACHE,
+        cache_key,
+        limits_for,
+        link_named,
+        load_or_build,
+        summary,
+        summary_figures,
+    )
     from services.provenance import write_json
 
-    limits = limits_for(speed_profiles(speed_profile)[0])
-    library = load_or_build(load_scene(scene or DEFAULT_SCENE), cache or DEFAULT_CACHE, limits)
+    profile = speed_profiles(speed_profile)[0]
+    loaded_scene, folder = load_scene(scene or DEFAULT_SCENE), cache or DEFAULT_CACHE
+    library = load_or_build(loaded_scene, folder, profile_limits := limits_for(profile))
     typer.echo(summary(library))
+    if scene is None:  # what a reader of the default scene's library opens (hapticflow serve ros2)
+        typer.echo(f"{link_named(folder, cache_key(loaded_scene, profile_limits), Path(profile).stem)}")
     if json_out is not None:
         write_json(summary_figures(library), json_out)
 

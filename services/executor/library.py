@@ -23,6 +23,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -614,6 +615,18 @@ def cache_key(scene: Scene, limits: Limits) -> str:
     """The library's key: the scene and every limit (the speed profile's numbers included)."""
     text = json.dumps([LIBRARY_VERSION, scene.model_dump(mode="json"), asdict(limits)], sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def link_named(cache_dir: Path, key: str, name: str) -> str:
+    """``trajectories-<name>.npz`` beside the keyed file, a link to it (replaced at once): the
+    default scene's library of a speed profile by the profile's name, for a reader that cannot
+    compute the key (the ros2 adapter, the rosbag2 export)."""
+    link = cache_dir / f"trajectories-{name}.npz"
+    staging = cache_dir / f".{link.name}.{os.getpid()}"
+    staging.unlink(missing_ok=True)
+    staging.symlink_to(f"trajectories-{key}.npz")
+    os.replace(staging, link)
+    return f"{link.name} -> trajectories-{key}.npz"
 
 
 def load_or_build(scene: Scene, cache_dir: Path, limits: Limits = Limits()) -> Library:

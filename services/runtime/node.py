@@ -177,6 +177,45 @@ class Publisher(Generic[M]):
             self._declared.undeclare()
 
 
+class RawPublisher:
+    """Publishes bytes already in their wire format on one key outside hapticflow's streams (which
+    are ``hri/**`` and msgpack for everything that reads them): the ros2 adapter's CDR for
+    zenoh-bridge-ros2dds. The payload is all a receiver gets: no attachment, no source info (the
+    bridge writes the payload to DDS as it is). Dropped under congestion (Zenoh's ``DROP``): a
+    slow receiver beyond a bridge never holds the service back. Counted in the node's
+    ``messages_out`` under ``counted_as``. ``declare=False`` (a service serving ``*``) puts from
+    the session instead of declaring a publisher per key (see ``Publisher``)."""
+
+    def __init__(self, node: Node, key: str, encoding: str, counted_as: str, *, declare: bool = True) -> None:
+        if key == keys.ROOT or key.startswith(f"{keys.ROOT}/"):
+            raise ValueError(f"{key}: {keys.ROOT}/** carries hapticflow's msgpack streams, not raw bytes")
+        self._node = node
+        self.key = key
+        self.counted_as = counted_as
+        self._encoding = zenoh.Encoding(encoding)
+        self._declared: zenoh.Publisher | None = None
+        if declare:
+            self._declared = node.session.declare_publisher(
+                key,
+                encoding=self._encoding,
+                congestion_control=zenoh.CongestionControl.DROP,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+
+    def put(self, payload: bytes) -> None:
+        if self._declared is not None:
+            self._declared.put(payload)
+        else:
+            self._node.session.put(
+                self.key, payload, encoding=self._encoding, congestion_control=zenoh.CongestionControl.DROP
+            )
+        self._node.count_out(self.counted_as)
+
+    def undeclare(self) -> None:
+        if self._declared is not None:
+            self._declared.undeclare()
+
+
 class Node:
     """One service process's connection to the pipeline."""
 
@@ -252,6 +291,11 @@ class Node:
         if kept is None:
             kept = by_stream[stream.suffix] = self.publisher(stream, cell)
         return kept
+
+    def raw_publisher(self, key: str, counted_as: str, encoding: str = "application/cdr") -> RawPublisher:
+        """A publisher of bytes as they are on ``key``, a key outside ``hri/**`` (``RawPublisher``);
+        serving ``*``, one that declares nothing in Zenoh."""
+        return RawPublisher(self, key, encoding, counted_as, declare=self.cell != "*")
 
     def count_out(self, suffix: str) -> None:
         self.messages_out[suffix] += 1

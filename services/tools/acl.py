@@ -19,19 +19,26 @@ from dataclasses import dataclass
 from typing import Any
 
 from schemas import keys
+from schemas.ros2 import topics
 
 OBSERVER = "observer"
 ROUTER = "router"
+ROS2_BRIDGE = "ros2_bridge"
 ALL_CELLS = "*"
 CELL_NAME = re.compile(r"[A-Za-z0-9_\-]+")  # as Message.cell
 
 
 @dataclass(frozen=True)
 class Role:
-    """What one service publishes and receives (stream suffixes; ``**`` = every stream)."""
+    """What one service publishes and receives (stream suffixes; ``**`` = every stream), and the
+    keys outside ``hri/**`` it publishes on (``{cell}``: its cell as a ROS name token)."""
 
     publishes: tuple[str, ...]
     receives: tuple[str, ...]
+    publishes_outside: tuple[str, ...] = ()
+
+    def outside(self, cell: str) -> list[str]:
+        return [k.format(cell=topics.cell_token(cell)) for k in self.publishes_outside]
 
 
 ROLES: dict[str, Role] = {
@@ -47,6 +54,8 @@ ROLES: dict[str, Role] = {
         (keys.EXECUTOR_STATE.suffix, keys.EXECUTOR_EVENT.suffix), (keys.SELECTOR_TARGET.suffix,)
     ),
     "recorder": Role((keys.RECORDER_TRIAL.suffix,), ("**",)),
+    # ROS 2 out: every stream in (each becomes a ROS message), CDR out on its cell's ROS keys alone
+    "ros2": Role((), tuple(s.suffix for s in keys.STREAMS), (f"{topics.ROOT}/{{cell}}/**",)),
 }
 
 
@@ -56,9 +65,9 @@ def identity(service: str, cell: str) -> str:
 
 
 def identities(cells: Sequence[str] | None) -> list[str]:
-    """Every username of a deployment: each service per cell, the observer, the router."""
+    """Every username of a deployment: each service per cell, the observer, the ROS 2 bridge, the router."""
     served = list(cells) if cells else [ALL_CELLS]
-    return [identity(s, c) for c in served for s in ROLES] + [OBSERVER, ROUTER]
+    return [identity(s, c) for c in served for s in ROLES] + [OBSERVER, ROS2_BRIDGE, ROUTER]
 
 
 def _rule(
@@ -77,6 +86,7 @@ def _service_rules(service: str, cell: str) -> list[dict[str, Any]]:
     role = ROLES[service]
     root = f"{keys.ROOT}/{cell}"
     own = identity(service, cell)
+    published = [f"{root}/{s}" for s in role.publishes] + role.outside(cell)
     return [
         # watch liveliness; see where subscribers and queryables are (routes its puts and queries)
         _rule(
@@ -87,7 +97,10 @@ def _service_rules(service: str, cell: str) -> list[dict[str, Any]]:
         ),
         _rule(f"{own}/liveliness-see", ["egress"], ["liveliness_token"], [f"{root}/alive/*"]),
         _rule(
-            f"{own}/see-declarations", ["egress"], ["declare_subscriber", "declare_queryable"], [f"{root}/**"]
+            f"{own}/see-declarations",
+            ["egress"],
+            ["declare_subscriber", "declare_queryable"],
+            [f"{root}/**", *role.outside(cell)],
         ),
         # its own token and config/status queryables: declaring, replying, being sent the queries
         _rule(f"{own}/token", ["ingress"], ["liveliness_token"], [keys.liveliness(cell, service)]),
@@ -103,7 +116,7 @@ def _service_rules(service: str, cell: str) -> list[dict[str, Any]]:
             ["query"],
             [keys.config_key(cell, service), keys.status_key(cell, service)],
         ),
-        _rule(f"{own}/publish", ["ingress"], ["put", "delete"], [f"{root}/{s}" for s in role.publishes]),
+        _rule(f"{own}/publish", ["ingress"], ["put", "delete"], published),
         _rule(
             f"{own}/subscribe", ["ingress"], ["declare_subscriber"], [f"{root}/{s}" for s in role.receives]
         ),
@@ -126,6 +139,17 @@ def _observer_rules() -> list[dict[str, Any]]:
         _rule(f"{OBSERVER}/receive", ["egress"], ["put", "delete"], every),
         _rule(f"{OBSERVER}/query", ["ingress"], ["query"], every),
         _rule(f"{OBSERVER}/replies", ["egress"], ["reply"], every),
+    ]
+
+
+def _ros2_bridge_rules() -> list[dict[str, Any]]:
+    """zenoh-bridge-ros2dds: it subscribes to a ROS key when a ROS node reads that topic, and gets
+    what the ros2 adapters publish there, every cell's; it publishes nothing and sees nothing of
+    ``hri/**`` (its own liveliness tokens and queries, for other bridges, are refused: unused here)."""
+    ros = [f"{topics.ROOT}/**"]
+    return [
+        _rule(f"{ROS2_BRIDGE}/subscribe", ["ingress"], ["declare_subscriber"], ros),
+        _rule(f"{ROS2_BRIDGE}/receive", ["egress"], ["put", "delete"], ros),
     ]
 
 
@@ -157,6 +181,7 @@ def access_control(cells: Sequence[str] | None = None) -> dict[str, Any]:
         for service in ROLES:
             grant(identity(service, cell), _service_rules(service, cell))
     grant(OBSERVER, _observer_rules())
+    grant(ROS2_BRIDGE, _ros2_bridge_rules())
     grant(ROUTER, _router_rules())
     return {
         "enabled": True,

@@ -952,6 +952,27 @@ def detection_and_wait(src: Source) -> list[list[str]]:
     return out
 
 
+def lsl_in(src: Source) -> str:
+    r = src.json("lsl.json")
+    lat, d = r["latency_ms"], r["decisions"]
+    rates = list(r["frame_rate_hz"].values())
+    text = [
+        f"Here, `{Path(r['session']).name}` played out by `hapticflow lsl-replay` into the five processes"
+        f" (`--source lsl`): the recorder saw **{r['frames_recorded']} of {r['frames_in_session']} frames"
+        f" and {len(r['trials_recorded'])} of {r['trials_in_session']} trials**, each trial's frames as many"
+        f" as the session's, at {min(rates):.2f}–{max(rates):.2f} frames/s; from the outlet to the frame on"
+        f" the bus **p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms** (max {lat['max']:.2f} ms, one"
+        f" machine's clock); the decisions those of the session replayed in one process on"
+        f" **{d['frames_agreeing']:.2%} of frames**, every trial's last ({d['finals_equal']} of"
+        f" {d['trials']}). Messages recorded: "
+        + ", ".join(f"{n} {c}" for n, c in r["messages"].items())
+        + ".",
+        "",
+        made_by(r),
+    ]
+    return "\n".join(text)
+
+
 RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
     "table1": (("results/bench/gp.json",), table1),
     "table2": (tuple(f"results/bench/{n}" for n, _ in PREDICT_SETS), table2),
@@ -1007,6 +1028,7 @@ RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
         replay,
     ),
     "latency": (("results/bench/latency-10min.json",), latency),
+    "lsl": (("results/bench/lsl.json",), lsl_in),
     "soak": (("results/bench/soak-10min.json",), soak),
     "scene": (("results/bench/latency-no-scene.json", "results/bench/latency-scene.json"), scene_cost),
     "view": (("results/bench/view.json",), view),

@@ -1,5 +1,6 @@
 """A bundled session played out by ``hapticflow lsl-replay`` (real liblsl outlets) into the five
-processes with the bridge on ``--source lsl``, as a lab runs ``make up`` against its trackers."""
+processes with the bridge on ``--source lsl``, as a lab runs ``make up`` against its trackers, and
+the ros2 adapter beside them: LSL in, ROS 2 out, the recording as a rosbag2 bag."""
 
 from __future__ import annotations
 
@@ -34,3 +35,12 @@ def test_a_session_over_lsl_reaches_the_recorder_whole_at_34_hz_and_is_decided_a
     assert decisions["trials"] == result["trials_in_session"]
     assert decisions["frames_agreeing"] >= MIN_AGREEING and decisions["finals_equal"] == decisions["trials"]
     assert result["latency_ms"]["n"] == result["frames_in_session"]
+    # beside them the ros2 adapter: every payload decoded by rosbags as its topic's type, one of
+    # each stream's messages for each recorded one; and the bag of the recording, read back by
+    # rosbags, holds what the adapter put, topic by topic
+    ros, bag, recorded = result["ros2_out"], result["rosbag2"], result["rosbag2"]["recording"]
+    assert ros["undecodable"] == {} and ros["payloads"] == sum(ros["by_topic"].values())
+    assert {s: ros["by_topic"][s] for s in recorded} == recorded
+    assert ros["by_topic"]["joint_states"] == ros["by_topic"]["prop_pose"] == recorded["executor/state"]
+    assert ros["by_topic"]["segments"] >= 1 and ros["by_topic"]["markers"] >= recorded["tracker/frame"]
+    assert {t.removeprefix("/hapticflow/cell0/"): n for t, n in bag["by_topic"].items()} == ros["by_topic"]

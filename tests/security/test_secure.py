@@ -27,6 +27,7 @@ import zenoh
 from schemas import keys
 from schemas.codec import decode, encode, encoding_for
 from schemas.messages import RobotState, ServiceStatus, TargetDecision
+from schemas.ros2 import topics
 from services.dataio.samples import TrackerSample
 from services.dataio.sessions import SESSIONS_DIR, TrialRecord, load_session, write_session
 from services.runtime.session import load_config, open_session
@@ -510,3 +511,59 @@ def test_the_status_command_works_with_the_observer_identity(stack: SecureStack)
     assert done.returncode == 0, done.stderr[-2000:]
     replies = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
     assert [r["message"]["service"] for r in replies] == ["predictor"], done.stdout
+
+
+def test_the_ros2_identity_publishes_on_its_ros_keys_only(tmp_path: Path) -> None:
+    """The ros2 adapter's identity (a router's generated access control) reads the streams and
+    announces itself, puts on its ROS keys, which the ROS 2 bridge's identity receives, and on no
+    stream of hri/** in any form of key; the bridge's identity puts nowhere."""
+    endpoint = free_endpoint().replace("tcp/", "tls/")
+    secrets = secure_profiles(tmp_path, endpoint)
+    cell = unique_cell()
+    ros_key = f"{topics.ROOT}/{cell}/{topics.JOINT_STATES}"
+    with Stack(tmp_path / "logs") as procs:
+        procs.start("router", "router", "--zenoh", str(secrets / "router.json5"))
+
+        def session(identity: str) -> zenoh.Session:
+            return open_session(secrets / f"{identity}.json5", [endpoint], retry_s=10)
+
+        with (
+            session("observer") as witness,
+            session("ros2_bridge") as bridge,
+            session("ros2_bridge") as bridge_witness,
+            session("ros2") as ros2,
+            session("tracker_bridge") as tracker,
+        ):
+            seen = Watch(witness, "hri/**")
+            ros_seen = Watch(bridge_witness, f"{topics.ROOT}/**")
+            frames_at_ros2 = Watch(ros2, keys.TRACKER_FRAME.key(cell))
+            token = ros2.liveliness().declare_token(keys.liveliness(cell, "ros2"))
+            time.sleep(0.3)
+            for suffix in [s.suffix for s in keys.STREAMS]:
+                for form in FORGED_FORMS:
+                    ros2.put(form.format(cell=cell, suffix=suffix), b"forged by ros2")
+            bridge.put(keys.TRACKER_FRAME.key(cell), b"forged by ros2_bridge")
+            bridge.put(ros_key, b"forged by ros2_bridge")
+
+            def delivered() -> bool:
+                ros2.put(ros_key, b"cdr")
+                tracker.put(keys.TRACKER_FRAME.key(cell), b"frame")
+                frame = keys.TRACKER_FRAME.key(cell)
+                return bool(ros_seen.on(ros_key)) and bool(frames_at_ros2.on(frame)) and bool(seen.on(frame))
+
+            wait_until(
+                delivered,
+                20,
+                "the ROS key at the bridge, a frame at the adapter and the observer",
+                interval=0.2,
+            )
+            alive = {
+                str(r.ok.key_expr) for r in witness.liveliness().get(f"hri/{cell}/alive/*", timeout=1) if r.ok
+            }
+            time.sleep(0.3)
+            token.undeclare()
+        with seen.lock:
+            forged = [(k, p) for k, p in seen.samples if p.startswith(b"forged")]
+        assert forged == [], forged[:5]  # nothing forged reached an observer of everything
+        assert set(ros_seen.on(ros_key)) == {b"cdr"}  # the bridge's own put on a ROS key went nowhere
+        assert alive == {keys.liveliness(cell, "ros2")}

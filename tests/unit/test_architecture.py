@@ -9,7 +9,7 @@ import pytest
 pytestmark = pytest.mark.unit
 
 ROOT = Path(__file__).resolve().parents[2]
-STAGES = ("tracker_bridge", "predictor", "selector", "executor", "recorder", "router")
+STAGES = ("tracker_bridge", "predictor", "selector", "executor", "recorder", "router", "ros2")
 
 
 def _imports(path: Path) -> list[str]:

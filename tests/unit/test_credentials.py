@@ -12,6 +12,7 @@ import pytest
 import zenoh
 
 from schemas import keys
+from schemas.ros2 import topics
 from services.runtime.credentials import (
     DEV_SWITCH,
     KNOWN_DEV_DIGESTS,
@@ -88,7 +89,9 @@ def test_the_acl_names_one_cell_per_identity() -> None:
             continue
         cell = user.split("@", 1)[1]
         for rule_id in policy["rules"]:
-            assert all(k.startswith(f"hri/{cell}/") for k in rules[rule_id]["key_exprs"]), (user, rule_id)
+            # its cell's streams, and the ros2 adapter's its cell's ROS keys (schemas/ros2/topics.py)
+            own = (f"hri/{cell}/", f"{topics.ROOT}/{topics.cell_token(cell)}/")
+            assert all(k.startswith(own) for k in rules[rule_id]["key_exprs"]), (user, rule_id)
     assert {"selector@cell0", "selector@cell1", "observer", "router"} <= {
         s["id"] for s in control["subjects"]
     }

@@ -207,11 +207,26 @@ def test_export_of_a_recording_cut_short_writes_every_streams_messages_before_th
     result = run("export", path, "--parquet", tmp_path / "tables")
     read = Counter(keys.parse_key(m.topic).suffix for m in read_messages(path))  # the same bytes
     whole = Counter(keys.parse_key(m.topic).suffix for m in read_messages(REAL))
-    last = refused(result, path, f"{sum(read.values())} messages read before it", "the tables hold those")
+    last = refused(
+        result, path, f"{sum(read.values())} messages read before it", "what came before it is written"
+    )
     assert set(read) == {"tracker/frame", "tracker/trial"} and all(read[s] < whole[s] for s in whole), last
     written = {p.name: pl.read_parquet(p).height for p in (tmp_path / "tables").glob("*.parquet")}
     assert written == {f"{s.replace('/', '_')}.parquet": n for s, n in read.items()}
     assert "tracker/frame: " in result.stdout  # the files written are listed as for a whole file
+
+
+def test_a_rosbag2_export_of_a_recording_cut_short_holds_every_message_before_the_cut(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import Reader
+
+    path = cut(tmp_path / "cut.mcap")
+    result = run("export", path, "--rosbag2", tmp_path / "bag")
+    read = Counter(keys.parse_key(m.topic).suffix for m in read_messages(path))
+    refused(result, path, f"{sum(read.values())} messages read before it", "what came before it is written")
+    with Reader(tmp_path / "bag") as bag:  # rosbags' reader of the bag and its metadata.yaml
+        frames = sum(c.msgcount for c in bag.connections if c.topic.endswith("/tracker/frame"))
+    assert frames == read["tracker/frame"] > 0, result.stdout
+    assert "rosbag2 (mcap" in result.stdout
 
 
 def test_inspect_of_a_recording_cut_short_counts_the_messages_before_the_cut(tmp_path: Path) -> None:
