@@ -952,6 +952,28 @@ def detection_and_wait(src: Source) -> list[list[str]]:
     return out
 
 
+def _ros_counts(r: dict[str, Any]) -> str:
+    ros, bag = r["ros2_out"], r["rosbag2"]
+    bag_topics = {t.split("/", 3)[-1]: n for t, n in bag["by_topic"].items()}
+    same = "the same on every topic" if bag_topics == ros["by_topic"] else "**not** the same on every topic"
+    undecodable = sum(ros["undecodable"].values())
+    rows = [
+        "| topic | ros2 adapter, decoded | rosbag2 bag, read back | recording (MCAP) |",
+        "|---|---|---|---|",
+    ]
+    for name, n in ros["by_topic"].items():
+        rows.append(f"| `{name}` | {n} | {bag_topics.get(name, 0)} | {bag['recording'].get(name, '')} |")
+    return "\n".join(
+        [
+            f"The ros2 adapter beside them put {ros['payloads']} CDR payloads, {undecodable} that rosbags"
+            f" could not decode as its topic's type; the recording exported with `hapticflow export"
+            f" --rosbag2` and read back by rosbags holds {bag['messages']} messages, {same}:",
+            "",
+            *rows,
+        ]
+    )
+
+
 def lsl_in(src: Source) -> str:
     r = src.json("lsl.json")
     lat, d = r["latency_ms"], r["decisions"]
@@ -967,6 +989,8 @@ def lsl_in(src: Source) -> str:
         f" {d['trials']}). Messages recorded: "
         + ", ".join(f"{n} {c}" for n, c in r["messages"].items())
         + ".",
+        "",
+        _ros_counts(r),
         "",
         made_by(r),
     ]
