@@ -149,12 +149,16 @@ def bench_lsl(
     session: Annotated[
         Path | None, typer.Option(help="Session to play out (default: the real kinesis one).")
     ] = None,
+    split: Annotated[
+        bool, typer.Option(help="Hand, head and gaze as three streams (lsl-replay --split).")
+    ] = False,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
 ) -> None:
-    """A session played out over LSL into the five processes (--source lsl): what the recorder
-    saw, the latency from the outlet to the frame on the bus, the decisions against a replay."""
+    """A session played out over LSL into the five processes (--source lsl) and the ros2 adapter:
+    what the recorder saw, the latency from the outlet to the frame on the bus, the decisions
+    against a replay, the ROS 2 payloads and the rosbag2 export counted."""
     from services.evaluation.bench_live import default_session
     from services.evaluation.bench_lsl import bench_lsl as run
     from services.provenance import write_json
 
-    typer.echo(write_json(run(session or default_session()), json_out))
+    typer.echo(write_json(run(session or default_session(), split=split), json_out))

@@ -13,6 +13,7 @@ a rosbag2 bag and read back by rosbags, its messages per topic against the recor
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import tempfile
@@ -44,8 +45,13 @@ LIBRARY = DEFAULT_CACHE / "trajectories-paper.npz"  # `hapticflow library` links
 Player = Callable[[Path, str], None]  # plays a session out on LSL streams named by the prefix
 
 
-def play_in_process(session: Path, prefix: str) -> None:
-    play(session, prefix=prefix, wait_s=60.0, say=lambda _line: None)
+def play_in_process(split: bool = False) -> Player:
+    """A player that plays the session out from this process (``lsl_replay.play``)."""
+
+    def player(session: Path, prefix: str) -> None:
+        play(session, prefix=prefix, split=split, wait_s=60.0, say=lambda _line: None)
+
+    return player
 
 
 def play_with_command(command: list[str]) -> Player:
@@ -112,7 +118,13 @@ def agreement(live: dict[int, list[int]], reference: dict[int, list[int]]) -> di
     }
 
 
-def bench_lsl(session: Path, player: Player = play_in_process, timeout_s: float = 120.0) -> dict[str, Any]:
+def bench_lsl(
+    session: Path, player: Player | None = None, split: bool = False, timeout_s: float = 120.0
+) -> dict[str, Any]:
+    """``split``: the bridge reads the hand, head and gaze streams ``lsl-replay --split`` sends
+    (the player must send those), else the one tracker stream."""
+    player = player or play_in_process(split)
+    roles = ("hand", "head", "gaze") if split else ("tracker",)
     loaded = load_session(session)
     prefix = f"hapticflow-bench-{os.getpid()}-{uuid.uuid4().hex[:6]}"  # LSL is machine-wide
     with tempfile.TemporaryDirectory(prefix="hapticflow-lsl-") as tmp, Stack(Path(tmp)) as stack:
@@ -126,7 +138,7 @@ def bench_lsl(session: Path, player: Player = play_in_process, timeout_s: float 
         stack.start("ros2", "ros2", *connect, "--library", str(LIBRARY))
         stack.start(
             "bridge", "tracker_bridge", *connect, "--source", "lsl",
-            "--lsl-streams", f'["name={stream_name(prefix, "tracker")}"]',
+            "--lsl-streams", json.dumps([f"name={stream_name(prefix, r)}" for r in roles]),
             "--lsl-markers", f"name={stream_name(prefix, 'trials')}",
         )  # fmt: skip
         arrivals: list[float] = []  # receive − stamp of each frame, s
@@ -160,6 +172,7 @@ def bench_lsl(session: Path, player: Player = play_in_process, timeout_s: float 
     lat_ms = [a * 1e3 for a in arrivals]
     return {
         "session": str(session),
+        "streams": [stream_name("<prefix>", r) for r in roles],
         "played_s": round(played_s, 2),
         "frames_in_session": len(loaded.frames),
         "frames_recorded": counts["TrackerFrame"],

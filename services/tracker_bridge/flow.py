@@ -8,6 +8,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
+from pydantic import ValidationError
+
 from schemas.codec import DecodeError, Rejection
 from schemas.lsl import TrialMarker
 from schemas.messages import TrialInfo
@@ -90,23 +92,35 @@ class LiveTrials:
 
     def on_marker(
         self, marker: TrialMarker, *, cell: str, session: str, next_frame: int, stamp: float
-    ) -> TrialInfo | DecodeError:
-        """The trial message of ``marker``, ``next_frame`` the seq the next frame will have; an
-        end that closes no open trial of its number is an error (counted, nothing published)."""
+    ) -> list[TrialInfo] | DecodeError:
+        """The trial messages of ``marker``, ``next_frame`` the seq the next frame will have: a
+        start while a trial is open ends that one first (its end never came); an end that closes
+        no open trial of its number, or a marker no ``TrialInfo`` can carry, is an error (counted,
+        nothing published)."""
         if marker.phase == "end" and (not self.open or marker.trial != self.trial):
             open_one = f"trial {self.trial} is open" if self.open else "no trial is open"
             return DecodeError(Rejection.OUT_OF_ORDER, f"the end of trial {marker.trial}, but {open_one}")
-        if marker.phase == "start":
-            self.trial, self.frames, self.open = marker.trial, 0, True
-            frame_seq = next_frame
-        else:
-            self.open = False
-            frame_seq = max(next_frame - 1, 0)
+        out: list[TrialInfo] = []
+        try:
+            if marker.phase == "start" and self.open:
+                out.append(
+                    self._info(TrialMarker(phase="end", trial=self.trial), cell, session, next_frame, stamp)
+                )
+            out.append(self._info(marker, cell, session, next_frame, stamp))
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            return DecodeError(
+                Rejection.SCHEMA, f"trial marker {marker.trial}: {first['loc']}: {first['msg']}"
+            )
+        return out
+
+    def _info(self, marker: TrialMarker, cell: str, session: str, next_frame: int, stamp: float) -> TrialInfo:
+        start = marker.phase == "start"
         info = TrialInfo(
             cell=cell,
             seq=self.seq,
             stamp=stamp,
-            frame_seq=frame_seq,
+            frame_seq=next_frame if start else max(next_frame - 1, 0),
             phase=marker.phase,
             session=session,
             trial=marker.trial,
@@ -114,7 +128,10 @@ class LiveTrials:
             to_point=marker.to_point,
             participant=marker.participant,
             source=marker.source,
-            frames=self.frames if marker.phase == "end" else 0,
+            frames=0 if start else self.frames,
         )
         self.seq += 1
+        self.trial, self.open = marker.trial, start
+        if start:
+            self.frames = 0
         return info

@@ -149,13 +149,13 @@ def layout_of(desc: StreamDescription, selector: StreamSelector) -> Layout:
     return Layout(desc.name, fields)
 
 
-def check_layouts(layouts: Iterable[Layout]) -> None:
-    """Every field from one stream only, and the hand from one of them."""
+def check_layouts(layouts: Iterable[Layout], need_hand: bool = True) -> None:
+    """Every field from one stream only, and (``need_hand``) the hand from one of them."""
     owner: dict[TrackerField, str] = {}
     for layout in layouts:
         for field in layout.fields:
             if field in owner:
                 raise StreamRefused(f"{field} comes from both {owner[field]!r} and {layout.stream!r}")
             owner[field] = layout.stream
-    if TrackerField.HAND not in owner:
+    if need_hand and TrackerField.HAND not in owner:
         raise StreamRefused(f"no stream carries the hand ({', '.join(LABELS[TrackerField.HAND])})")

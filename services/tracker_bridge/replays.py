@@ -221,8 +221,9 @@ class LiveFeed:
         if isinstance(info, DecodeError):
             node.reject("live", info)
             return
-        node.log.info("live trial %d %s (frame %d)", info.trial, info.phase, info.frame_seq)
-        self.trial_infos.put(info)
+        for one in info:
+            node.log.info("live trial %d %s (frame %d)", one.trial, one.phase, one.frame_seq)
+            self.trial_infos.put(one)
 
     def run(self) -> None:
         link, node = self.link, self.link.node

@@ -35,8 +35,12 @@ AT_TICK_S: Final = 1e-4
 # Interpolation bridges at most this between two samples of a field (3.4 frames at 34 Hz):
 # beyond it the field was lost (a blink lasts 0.1-0.4 s) and is not made up.
 MAX_GAP_S: Final = 0.1
-HOLD_S: Final = FRAME_PERIOD_S  # a stream behind the hand: its newest value for one frame at most
-MAX_WAIT_S: Final = FRAME_PERIOD_S / 2  # of arrival time, for a stream behind the hand
+# A stream behind the hand: its newest value held for one frame, or one of its own periods if it is
+# slower (a 10 Hz head tracker's value holds for 0.1 s): no older than the contract's period.
+HOLD_S: Final = FRAME_PERIOD_S
+# Of arrival time, for a stream whose next sample is due by then: half a frame, so a frame waiting
+# for a lagging eye tracker still leaves before the next is due (DESIGN.md's per-frame budget).
+MAX_WAIT_S: Final = FRAME_PERIOD_S / 2
 # A stream with no sample for this long has stalled (8.5 frames: half the executor's 0.5 s stale
 # timeout, so the bridge says so before the robot holds); the hand's restarts the grid.
 STALL_S: Final = 0.25
@@ -47,12 +51,27 @@ Value = tuple[float, ...]
 Item = TrackerSample | TrialMark
 
 
+@dataclass(frozen=True)
+class StreamSpec:
+    """A stream's fields and its sampling period (None: irregular, never waited for)."""
+
+    fields: tuple[TrackerField, ...]
+    period_s: float | None = None
+
+    @classmethod
+    def of(cls, fields: tuple[TrackerField, ...], nominal_hz: float) -> StreamSpec:
+        return cls(fields, 1.0 / nominal_hz if nominal_hz > 0 else None)
+
+
 @dataclass
 class _Stream:
-    fields: tuple[TrackerField, ...]
+    spec: StreamSpec
+    last_arrival: float  # since it was added: a stream that never sends stalls too
     newest_t: float = -math.inf
-    last_arrival: float = -math.inf
     stalled: bool = False
+
+    def hold_s(self) -> float:
+        return max(HOLD_S, self.spec.period_s or 0.0)
 
 
 @dataclass(frozen=True)
@@ -80,10 +99,11 @@ class ResampleStats:
 
 @dataclass
 class Resampler:
-    """Streams (each its fields) in; frames at ``period`` and markers out, in order."""
+    """Streams (each its fields and rate) in; frames at ``period`` and markers out, in order."""
 
-    streams: dict[str, tuple[TrackerField, ...]]
+    streams: dict[str, StreamSpec]
     hand_stream: str
+    started: float  # when the streams were opened (arrival clock)
     pass_through: bool = False  # the hand stream is at the contract's rate: each sample a frame
     period: float = FRAME_PERIOD_S
     stats: ResampleStats = field(default_factory=ResampleStats)
@@ -96,8 +116,26 @@ class Resampler:
     _hand_times: deque[float] = field(default_factory=deque)  # pass-through: the frames to come
 
     def __post_init__(self) -> None:
-        self._streams = {name: _Stream(fields) for name, fields in self.streams.items()}
-        self._tracks = {f: deque() for fields in self.streams.values() for f in fields}
+        self._streams = {name: _Stream(spec, self.started) for name, spec in self.streams.items()}
+        self._tracks = {f: deque() for spec in self.streams.values() for f in spec.fields}
+
+    def restream(
+        self, streams: dict[str, StreamSpec], hand_stream: str, pass_through: bool, now: float
+    ) -> Resampler:
+        """A resampler of another set of streams (one came, went or changed) that goes on from this
+        one: its markers, its counts, its last frame (the next is after it) and the samples of the
+        fields that stay with the stream they came from."""
+        new = Resampler(streams, hand_stream, now, pass_through, self.period, self.stats)
+        new._markers, new._last_tick = self._markers, self._last_tick
+        if hand_stream == self.hand_stream and pass_through == self.pass_through:  # the grid goes on
+            new._next_tick, new._hand_times = self._next_tick, self._hand_times
+        for name, spec in streams.items():
+            old = self.streams.get(name)
+            if old is not None and old.fields == spec.fields:
+                for f in spec.fields:
+                    new._tracks[f] = self._tracks[f]
+                new._streams[name].newest_t = self._streams[name].newest_t
+        return new
 
     def add(self, stream: str, t: float, values: dict[TrackerField, Value | None], now: float) -> None:
         """One sample of ``stream`` at ``t`` (its clock, checked to increase), arrived at ``now``."""
@@ -106,7 +144,8 @@ class Resampler:
             s.stalled = False
             self.stats.recoveries += 1
             if stream == self.hand_stream:
-                self._next_tick = None  # the grid starts again at this sample
+                self._next_tick, self._ready_at = None, None  # the grid starts again at this sample
+                self._hand_times.clear()
         s.newest_t, s.last_arrival = t, now
         for name, value in values.items():
             track = self._tracks[name]
@@ -115,17 +154,18 @@ class Resampler:
                 track.popleft()
         if stream == self.hand_stream and values.get(TrackerField.HAND):
             if self.pass_through:
-                self._hand_times.append(t)
-                self._next_tick = self._hand_times[0]
+                if t > self._last_tick:
+                    self._hand_times.append(t)
+                    self._next_tick = self._hand_times[0]
             elif self._next_tick is None:
                 self._next_tick = max(t, self._last_tick + self.period)
 
     def add_marker(self, t: float, marker: TrialMarker) -> None:
-        if len(self._markers) >= MAX_MARKERS:
-            self._markers.pop(0)
-            self.stats.markers_dropped += 1
         self._markers.append(_Marker(t, marker))
         self._markers.sort(key=lambda m: (m.t, m.marker.phase != "end"))  # an end before a start at one t
+        if len(self._markers) > MAX_MARKERS:  # the one furthest ahead goes: the others are due first
+            self._markers.pop()
+            self.stats.markers_dropped += 1
 
     def last_arrival(self, stream: str) -> float:
         return self._streams[stream].last_arrival
@@ -134,7 +174,7 @@ class Resampler:
         """The streams that stalled since the last call (no sample for ``STALL_S``)."""
         newly = []
         for name, s in self._streams.items():
-            if not s.stalled and s.last_arrival > -math.inf and now - s.last_arrival > STALL_S:
+            if not s.stalled and now - s.last_arrival > STALL_S:
                 s.stalled = True
                 newly.append(name)
                 self.stats.stalls += 1
@@ -149,7 +189,7 @@ class Resampler:
             self._markers_before(tick, out)
             if hand.stalled or hand.newest_t < tick - AT_TICK_S:
                 break
-            if any(not s.stalled and s.newest_t < tick - AT_TICK_S for s in self._streams.values()):
+            if any(self._awaited(s, tick) for s in self._streams.values()):
                 if self._ready_at is None:
                     self._ready_at = now
                 if now - self._ready_at < MAX_WAIT_S:
@@ -173,6 +213,14 @@ class Resampler:
         self._hand_times.popleft()
         return self._hand_times[0] if self._hand_times else None
 
+    @staticmethod
+    def _awaited(s: _Stream, tick: float) -> bool:
+        """Whether ``tick`` waits for ``s``: behind it, not stalled, its next sample due within
+        the wait (a slower stream's value is held instead)."""
+        if s.stalled or s.newest_t >= tick - AT_TICK_S or s.spec.period_s is None:
+            return False
+        return s.newest_t + s.spec.period_s <= tick + MAX_WAIT_S
+
     def _markers_before(self, tick: float, out: list[Item]) -> None:
         while self._markers and self._markers[0].before(tick, self.period):
             out.append(
@@ -184,17 +232,18 @@ class Resampler:
         m = self._markers.pop(0)
         if m.t < self._last_tick - self.period / 2 and m.marker.phase == "start":
             self.stats.markers_late += 1
-        return TrialMark(m.marker, frame_t)
+        return TrialMark(m.marker, frame_t if math.isfinite(frame_t) else m.t)  # an end before any frame
 
     def _sample_at(self, tick: float) -> TrackerSample | None:
-        values = {name: self._value_at(track, tick, name) for name, track in self._tracks.items()}
+        hold = {f: s.hold_s() for s in self._streams.values() for f in s.spec.fields}
+        values = {name: self._value_at(track, tick, name, hold[name]) for name, track in self._tracks.items()}
         hand = values.pop(TrackerField.HAND, None)
         if hand is None:
             return None
         return TrackerSample(t=tick, hand=hand, **{str(k): v for k, v in values.items()})  # type: ignore[arg-type]
 
     def _value_at(
-        self, track: deque[tuple[float, Value | None]], tick: float, name: TrackerField
+        self, track: deque[tuple[float, Value | None]], tick: float, name: TrackerField, hold_s: float
     ) -> Value | None:
         before: tuple[float, Value | None] | None = None
         after: tuple[float, Value | None] | None = None
@@ -209,11 +258,11 @@ class Resampler:
         if before is None or before[1] is None:
             return None
         if after is None:
-            if tick - before[0] <= HOLD_S:
+            if tick - before[0] <= hold_s:
                 self.stats.held_values += 1
                 return before[1]
             return None
-        if after[1] is None or after[0] - before[0] > MAX_GAP_S:
+        if after[1] is None or after[0] - before[0] > max(MAX_GAP_S, 2 * hold_s):
             return None
         w = (tick - before[0]) / (after[0] - before[0])
         return _blend(before[1], after[1], w, name)

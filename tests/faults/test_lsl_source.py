@@ -19,6 +19,7 @@ from schemas.lsl import LABELS, MARKERS_TYPE, TrackerField
 from schemas.messages import ServiceStatus, TrackerFrame
 from services.runtime import open_session
 from services.stack import Stack
+from services.tracker_bridge.resample import STALL_S
 from tests.conftest import processes, wait_until
 
 pytestmark = pytest.mark.faults
@@ -88,9 +89,9 @@ def test_lsl_streams_that_misbehave_are_refused_or_counted_and_the_bridge_goes_o
         push(1)
         hand.push_sample([0.1, 0.2, 0.3], pylsl.local_clock() - 5.0)  # ... and back
         push(5)
-        seen = len(frames)
         del hand  # the tracker vanishes ...
         wait_until(lambda: "stalled" in procs.log("bridge"), 10, "the stall said")
+        seen = len(frames)
         time.sleep(0.5)
         assert len(frames) == seen  # no frame made up meanwhile (the executor holds the robot)
         hand = outlet(name, HAND_LABELS, f"{name}-hand")  # ... and comes back with its source_id
@@ -103,7 +104,58 @@ def test_lsl_streams_that_misbehave_are_refused_or_counted_and_the_bridge_goes_o
         assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
     bridge = status(endpoint, "lsl1")
     assert bridge.rejected == {"undecodable": 1, "non_finite": 2, "time_jump": 1, "out_of_order": 1}, bridge
-    extra = bridge.extra
-    assert extra["lsl_streams_refused"] == 1 and extra["lsl_stalls"] >= 1, extra
-    assert extra["lsl_recoveries"] + extra["lsl_reopened"] >= 1, extra
+    extra = {k: int(v) for k, v in bridge.extra.items() if k.startswith("lsl_")}
+    assert extra["lsl_streams_refused"] == 1 and extra["lsl_stalls"] >= 1 and extra["lsl_recoveries"] >= 1, (
+        extra
+    )
     assert procs.procs["bridge"].poll() is None  # alive through all of it
+
+
+def test_a_lost_gaze_stream_does_not_stop_the_hand_and_a_hand_stream_of_another_shape_is_followed(
+    tmp_path: Path, endpoint: str
+) -> None:
+    name = f"hf-faults-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    gaze_labels = list(LABELS[TrackerField.GAZE_DIRECTION])
+    with processes(tmp_path) as procs:
+        procs.start("router", "router", "--listen", endpoint)
+        procs.start(
+            "bridge", "tracker_bridge", "--connect", endpoint, "--source", "lsl", "--wait-for", "[]",
+            "--cell", "lsl2", "--lsl-streams", f'["name={name}", "name={name}-gaze"]', "--lsl-markers", "",
+        )  # fmt: skip
+        hand = outlet(name, HAND_LABELS, f"{name}-a")
+        gaze = outlet(f"{name}-gaze", gaze_labels, f"{name}-g")
+        wait_until(lambda: "LSL streams resolved" in procs.log("bridge"), 30, "both streams opened")
+        with open_session("client", [endpoint]) as session:
+            frames: list[TrackerFrame] = []
+            session.declare_subscriber(
+                keys.TRACKER_FRAME.key("lsl2"),
+                lambda s: frames.append(decode(s.payload.to_bytes(), TrackerFrame)),
+            )
+            assert hand.wait_for_consumers(10) and gaze.wait_for_consumers(10)
+
+            def push(seconds: float, *outlets: tuple[pylsl.StreamOutlet, list[float]]) -> None:
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    t = pylsl.local_clock()
+                    for o, value in outlets:
+                        o.push_sample(value, t)
+                    time.sleep(1 / 34)
+
+            push(1.0, (hand, [0.1, 0.2, 0.3]), (gaze, [0.0, 0.0, 1.0]))
+            wait_until(lambda: bool(frames) and frames[-1].gaze_direction == (0.0, 0.0, 1.0), 10, "gaze")
+            del gaze  # the eye tracker goes: the hand's frames go on, without a gaze
+            before = len(frames)
+            push(STALL_S + 1.0, (hand, [0.1, 0.2, 0.3]))
+            assert len(frames) - before >= 30 and frames[-1].gaze_direction is None, len(frames) - before
+            # the hand tracker restarts as another stream, now with the gaze in it (another source_id)
+            del hand
+            both = outlet(name, HAND_LABELS + gaze_labels, f"{name}-b")
+            deadline = time.monotonic() + 20
+            while not (frames and frames[-1].hand == (0.7, 0.8, 0.9) and frames[-1].gaze_direction):
+                assert time.monotonic() < deadline, procs.log("bridge")
+                push(0.2, (both, [0.7, 0.8, 0.9, 0.0, 1.0, 0.0]))
+            assert frames[-1].gaze_direction == (0.0, 1.0, 0.0)
+        bridge = status(endpoint, "lsl2")
+        extra = {k: int(v) for k, v in bridge.extra.items() if k.startswith("lsl_")}
+        assert extra["lsl_reopened"] >= 1 and extra["lsl_stalls"] >= 2, extra
+        assert procs.procs["bridge"].poll() is None, procs.log("bridge")

@@ -13,8 +13,9 @@ from services.dataio.sessions import SESSIONS_DIR
 from services.evaluation.bench_lsl import bench_lsl, play_with_command
 
 pytestmark = pytest.mark.integration
-SESSION = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
-HAPTICFLOW = [str(Path(sys.executable).with_name("hapticflow")), "lsl-replay", "--wait", "60"]
+# a bundled session with the head and the gaze, sent as a lab's devices send them: three streams
+SESSION = SESSIONS_DIR / "synthetic" / "synthetic-p01.mcap"
+HAPTICFLOW = [str(Path(sys.executable).with_name("hapticflow")), "lsl-replay", "--wait", "60", "--split"]
 # The frames are the session's own (a 34 Hz stream passes through), so the cores decide as they do
 # on the session replayed in one process; what timing may move is a decision at a frame where the
 # predictor's deadline falls (none seen here): at most 1 % of frames, never a trial's last.
@@ -23,7 +24,7 @@ RATE_HZ = (33.5, 34.5)  # the contract's 34 Hz, a trial's frames over its durati
 
 
 def test_a_session_over_lsl_reaches_the_recorder_whole_at_34_hz_and_is_decided_as_replayed() -> None:
-    result = bench_lsl(SESSION, play_with_command(HAPTICFLOW))
+    result = bench_lsl(SESSION, play_with_command(HAPTICFLOW), split=True)
     print(f"\nLSL: latency {result['latency_ms']}, decisions {result['decisions']['frames_agreeing']:.4f}")
     assert result["frames_recorded"] == result["frames_in_session"]
     assert result["trials_recorded"] == list(range(result["trials_in_session"]))

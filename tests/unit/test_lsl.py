@@ -23,12 +23,14 @@ from services.tracker_bridge.lsl_layout import (
     layout_of,
     selectors,
 )
-from services.tracker_bridge.resample import MAX_WAIT_S, STALL_S, Resampler
+from services.tracker_bridge.resample import MAX_WAIT_S, STALL_S, Resampler, StreamSpec
 
 pytestmark = pytest.mark.unit
 P = FRAME_PERIOD_S
 HAND = TrackerField.HAND
 GAZE = TrackerField.GAZE_DIRECTION
+S_HAND = StreamSpec((HAND,), P)  # a hand stream at the contract's rate
+S_GAZE = StreamSpec((GAZE,), P)
 
 
 def desc(
@@ -120,7 +122,7 @@ def hand_at(t: float) -> tuple[float, float, float]:
 
 
 def test_a_34_hz_hand_stream_passes_through_sample_for_sample_with_the_gaze_taken_at_its_times() -> None:
-    r = Resampler({"hand": (HAND,), "gaze": (GAZE,)}, "hand", pass_through=True)
+    r = Resampler({"hand": S_HAND, "gaze": S_GAZE}, "hand", 0.0, pass_through=True)
     times = [0.0, 0.0291, 0.0593, 0.0880]  # a tracker's own, uneven spacing
     out = []
     for t in times:
@@ -134,7 +136,7 @@ def test_a_34_hz_hand_stream_passes_through_sample_for_sample_with_the_gaze_take
 
 
 def test_a_90_hz_stream_is_resampled_onto_the_34_hz_grid_by_interpolation() -> None:
-    r = Resampler({"hand": (HAND,)}, "hand")
+    r = Resampler({"hand": S_HAND}, "hand", 0.0)
     out: list[object] = []
     t = 0.0
     while t < 1.0:
@@ -149,7 +151,7 @@ def test_a_90_hz_stream_is_resampled_onto_the_34_hz_grid_by_interpolation() -> N
 
 
 def test_a_stream_behind_the_hand_is_waited_for_then_held_for_one_frame_then_absent() -> None:
-    r = Resampler({"hand": (HAND,), "gaze": (GAZE,)}, "hand", pass_through=True)
+    r = Resampler({"hand": S_HAND, "gaze": S_GAZE}, "hand", 0.0, pass_through=True)
     r.add("gaze", 0.0, {GAZE: (1.0, 0.0, 0.0)}, now=0.0)
     r.add("hand", 0.0, {HAND: hand_at(0.0)}, now=0.0)
     assert len(r.due(now=0.0)) == 1
@@ -164,7 +166,7 @@ def test_a_stream_behind_the_hand_is_waited_for_then_held_for_one_frame_then_abs
 
 
 def test_a_gaze_lost_between_samples_is_not_interpolated_across() -> None:
-    r = Resampler({"hand": (HAND,), "gaze": (GAZE,)}, "hand")
+    r = Resampler({"hand": S_HAND, "gaze": S_GAZE}, "hand", 0.0)
     r.add("gaze", 0.0, {GAZE: (1.0, 0.0, 0.0)}, now=0.0)
     r.add("hand", 0.0, {HAND: hand_at(0.0)}, now=0.0)
     r.due(now=0.0)
@@ -176,7 +178,7 @@ def test_a_gaze_lost_between_samples_is_not_interpolated_across() -> None:
 
 
 def test_a_stalled_hand_stream_stops_the_frames_and_restarts_the_grid_at_its_next_sample() -> None:
-    r = Resampler({"hand": (HAND,)}, "hand")
+    r = Resampler({"hand": S_HAND}, "hand", 0.0)
     r.add("hand", 0.0, {HAND: hand_at(0.0)}, now=0.0)
     assert len(r.due(now=0.0)) == 1
     assert r.stalled(now=STALL_S / 2) == [] and r.stalled(now=STALL_S + 0.01) == ["hand"]
@@ -188,7 +190,7 @@ def test_a_stalled_hand_stream_stops_the_frames_and_restarts_the_grid_at_its_nex
 
 
 def test_markers_go_out_between_the_frames_they_belong_between_even_sent_ahead() -> None:
-    r = Resampler({"hand": (HAND,)}, "hand", pass_through=True)
+    r = Resampler({"hand": S_HAND}, "hand", 0.0, pass_through=True)
     start1 = TrialMarker(phase="start", trial=1)
     end0 = TrialMarker(phase="end", trial=0)
     r.add_marker(0.0, TrialMarker(phase="start", trial=0))
@@ -206,7 +208,7 @@ def test_markers_go_out_between_the_frames_they_belong_between_even_sent_ahead()
 
 
 def test_the_end_of_the_last_trial_goes_out_when_the_hand_stream_stops() -> None:
-    r = Resampler({"hand": (HAND,)}, "hand", pass_through=True)
+    r = Resampler({"hand": S_HAND}, "hand", 0.0, pass_through=True)
     r.add("hand", 0.0, {HAND: hand_at(0.0)}, now=0.0)
     r.add_marker(0.0, TrialMarker(phase="end", trial=0))
     assert len(r.due(now=0.0)) == 1  # the frame; the end waits: a frame at its time may follow
@@ -219,11 +221,12 @@ def test_the_end_of_the_last_trial_goes_out_when_the_hand_stream_stops() -> None
 def test_live_trials_count_their_frames_and_an_end_out_of_turn_is_an_error() -> None:
     trials = LiveTrials()
 
-    def on(marker: TrialMarker, next_frame: int) -> TrialInfo | DecodeError:
-        return trials.on_marker(marker, cell="c", session="live", next_frame=next_frame, stamp=1.0)
+    def on(marker: TrialMarker, next_frame: int, stamp: float = 1.0) -> list[TrialInfo] | DecodeError:
+        return trials.on_marker(marker, cell="c", session="live", next_frame=next_frame, stamp=stamp)
 
     start = on(TrialMarker(phase="start", trial=4, to_point=7), 10)
-    assert not isinstance(start, DecodeError) and (start.frame_seq, start.trial, start.to_point) == (10, 4, 7)
+    assert not isinstance(start, DecodeError)
+    assert [(i.phase, i.frame_seq, i.trial, i.to_point) for i in start] == [("start", 10, 4, 7)]
     for _ in range(3):
         trials.on_frame()
     wrong = on(TrialMarker(phase="end", trial=5), 13)
@@ -233,6 +236,72 @@ def test_live_trials_count_their_frames_and_an_end_out_of_turn_is_an_error() -> 
         and "trial 4" in wrong.detail
     )
     end = on(TrialMarker(phase="end", trial=4), 13)
-    assert not isinstance(end, DecodeError) and (end.frame_seq, end.frames, end.seq) == (12, 3, 1)
+    assert not isinstance(end, DecodeError) and [(i.frame_seq, i.frames, i.seq) for i in end] == [(12, 3, 1)]
     again = on(TrialMarker(phase="end", trial=4), 13)
     assert isinstance(again, DecodeError) and "no trial is open" in again.detail
+    bad = on(TrialMarker(phase="start", trial=6), 13, stamp=-math.inf)  # no TrialInfo holds it
+    assert isinstance(bad, DecodeError) and bad.reason is Rejection.SCHEMA
+
+
+def test_a_start_while_a_trial_is_open_ends_that_one_first() -> None:
+    trials = LiveTrials()
+    trials.on_marker(TrialMarker(phase="start", trial=0), cell="c", session="s", next_frame=0, stamp=0.0)
+    for _ in range(5):
+        trials.on_frame()
+    out = trials.on_marker(
+        TrialMarker(phase="start", trial=1), cell="c", session="s", next_frame=5, stamp=1.0
+    )
+    assert not isinstance(out, DecodeError)
+    assert [(i.phase, i.trial, i.frame_seq, i.frames) for i in out] == [("end", 0, 4, 5), ("start", 1, 5, 0)]
+
+
+def test_a_stream_that_never_sends_stalls_and_is_then_not_waited_for() -> None:
+    r = Resampler({"hand": S_HAND, "gaze": S_GAZE}, "hand", 0.0, pass_through=True)
+    out: list[object] = []
+    k = 0
+    while k * P <= STALL_S + P:
+        r.add("hand", k * P, {HAND: hand_at(k * P)}, now=k * P)
+        r.stalled(now=k * P)
+        out += r.due(now=k * P)
+        k += 1
+    frames = [f for f in out if isinstance(f, TrackerSample)]
+    assert r.stats.stalls == 1 and len(frames) == k  # every frame, once the gaze is known to be stalled
+    assert all(f.gaze_direction is None for f in frames)
+
+
+def test_a_slow_stream_is_not_waited_for_and_its_value_holds_for_its_own_period() -> None:
+    head = TrackerField.HEAD_POSITION
+    r = Resampler({"hand": S_HAND, "head": StreamSpec((head,), 0.1)}, "hand", 0.0, pass_through=True)
+    r.add("head", 0.0, {head: (1.0, 2.0, 3.0)}, now=0.0)
+    out = []
+    for k in range(3):  # 0 .. 59 ms: the head's next sample is due at 0.1 s, after each wait
+        r.add("hand", k * P, {HAND: hand_at(k * P)}, now=k * P)
+        out += r.due(now=k * P)  # none waits: the head's next sample is not due before 0.1 s
+    frames = [f for f in out if isinstance(f, TrackerSample)]
+    assert [f.head_position for f in frames] == [(1.0, 2.0, 3.0)] * 3
+
+
+def test_an_end_before_any_frame_carries_its_own_time_and_markers_beyond_the_bound_drop_the_latest() -> None:
+    r = Resampler({"hand": S_HAND}, "hand", 0.0, pass_through=True)
+    r.add_marker(0.0, TrialMarker(phase="start", trial=0))
+    r.add_marker(0.01, TrialMarker(phase="end", trial=0))
+    r.add("hand", 1.0, {HAND: hand_at(1.0)}, now=1.0)
+    _start, end, frame = r.due(now=1.0)
+    assert isinstance(end, TrialMark) and end.t == 0.01 and isinstance(frame, TrackerSample)
+    for k in range(70):
+        r.add_marker(10.0 + k, TrialMarker(phase="start", trial=k))
+    assert r.stats.markers_dropped == 70 - 64
+    assert max(m.t for m in r._markers) == 10.0 + 63  # the earliest are kept: they are due first
+
+
+def test_a_new_set_of_streams_goes_on_from_the_last_frame_with_the_markers_kept() -> None:
+    r = Resampler({"hand": S_HAND}, "hand", 0.0, pass_through=True)
+    r.add("hand", 0.0, {HAND: hand_at(0.0)}, now=0.0)
+    r.due(now=0.0)
+    r.add_marker(5.0, TrialMarker(phase="start", trial=3))
+    r2 = r.restream({"hand": S_HAND, "gaze": S_GAZE}, "hand", True, now=0.01)
+    r2.add("gaze", P, {GAZE: (0.0, 1.0, 0.0)}, now=P)
+    r2.add("hand", P, {HAND: hand_at(P)}, now=P)
+    [frame] = r2.due(now=P)
+    assert isinstance(frame, TrackerSample) and frame.t == P and frame.gaze_direction == (0.0, 1.0, 0.0)
+    assert [m.marker.trial for m in r2._markers] == [3] and r2.stats is r.stats
