@@ -24,7 +24,9 @@ RAW: Final = "raw"  # the recording's undecoded payloads (the export), one topic
 def cell_token(cell: str) -> str:
     """``cell`` as one token of a ROS name: letters, digits and ``_``, not starting with a digit
     (ROS 2 design, "Topic and Service name mapping to DDS"; rmw_validate_full_topic_name). A ``-``
-    becomes ``_`` (``cell-a`` and ``cell_a`` then share topics: name cells without both)."""
+    becomes ``_``: ``cell-a`` and ``cell_a`` (``7`` and ``cell_7``) share topics, and a cell list
+    holding both is refused (``services.tools.acl.served_cells``: each one's ros2 identity would
+    be granted the other's keys)."""
     token = cell.replace("-", "_")
     return f"cell_{token}" if token[:1].isdigit() else token
 

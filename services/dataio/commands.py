@@ -159,37 +159,56 @@ def export_cmd(
     library: Annotated[
         Path | None,
         typer.Option(
-            help="The trajectory library for the bag's segments (run/cache/trajectories-paper.npz)."
+            help="The trajectory library for the bag's segments (default: run/cache/trajectories-"
+            "<the recording's speed profile>.npz, else trajectories-paper.npz, as `hapticflow"
+            " library` links them; neither: none)."
         ),
     ] = None,
 ) -> None:
     """A recording as tables (one parquet file per stream, one row per message, typed columns:
     ``services.dataio.tables.read_tables`` reads them as polars dataframes) and/or as a rosbag2
     bag (ROS 2's standard types and hapticflow_msgs, read by ``ros2 bag`` and rosbags). Of a
-    recording cut short: the messages before the cut, then where it is (exit 1)."""
+    recording cut short: the messages before the cut, then where it is (exit 1); in a bag, of
+    one with undecodable messages: every other message, then the first one's position (exit 1)."""
     from services.dataio.errors import Truncated
 
     if parquet is None and rosbag2 is None:
         raise typer.BadParameter("give --parquet FOLDER, --rosbag2 FOLDER or both")
+    if rosbag2 is not None:  # before any parquet file is written
+        from services.dataio.rosbag2_export import refuse_existing
+
+        try:
+            refuse_existing(rosbag2)
+        except FileExistsError as exc:
+            raise typer.BadParameter(str(exc)) from None
     cuts: list[Truncated] = []
+    unwritten: BadFile | None = None  # the bag's first undecodable message, its count said
     if parquet is not None:
         from services.dataio.tables import export_parquet
 
         for stream, path in export_parquet(recording, parquet, on_cut=cuts.append).items():
             typer.echo(f"{stream}: {path}")
     if rosbag2 is not None:
-        from services.dataio.rosbag2_export import export_rosbag2
+        from services.dataio.rosbag2_export import default_library, export_rosbag2
 
+        chosen = None
+        if library is None:
+            library, chosen = default_library(recording)
         try:
             result = export_rosbag2(recording, rosbag2, library=library, on_cut=cuts.append)
         except FileExistsError as exc:
             raise typer.BadParameter(str(exc)) from None
-        for line in result.lines():
+        for line in ([chosen] if chosen else []) + result.lines():
             typer.echo(line)
+        if (bad := result.undecodable) is not None:
+            n = result.skipped["undecodable"]
+            unwritten = BadFile(bad.path, bad.position, f"{bad.reason} ({n} undecodable, not in the bag)")
     if cuts:
         cut = cuts[0]
         kept = "what came before it is written" if cut.messages else "nothing written"
         raise BadFile(cut.path, cut.position, f"{cut.reason} ({kept})")
+    if unwritten is not None:
+        raise unwritten
 
 
 def lsl_replay_cmd(

@@ -14,10 +14,10 @@ Used by the recorder (runs) and the tracker bridge and session tools (sessions).
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any, TypeVar
+from typing import IO, TYPE_CHECKING, Any, NoReturn, TypeVar
 
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
@@ -211,18 +211,29 @@ def _beyond_msgpack(value: object, where: str = "") -> str | None:
     return next((found for path, v in items if (found := _beyond_msgpack(v, path)) is not None), None)
 
 
+OnBad = Callable[[BadFile], None]  # told of a stored message that does not decode, then read on
+
+
+def refuse_bad(bad: BadFile) -> NoReturn:
+    """A stored message that does not decode stops the reading (every reader but the bag export)."""
+    raise bad
+
+
 def read_messages(
     path: Path | str,
     topics: tuple[str, ...] | None = None,
     *,
     raw: bool = False,
     on_cut: OnCut = keep_what_was_read,
+    on_bad: OnBad = refuse_bad,
 ) -> Iterator[RecordedMessage]:
     """Messages in file (= arrival) order, each with the msgpack bytes of the wire; ``raw``: the
     payloads kept raw too (flagged). A file that stops before its end (a writer killed, a file
     still being written) yields what it holds, then ``on_cut`` is told where it stops
-    (``refuse_truncated``: a ``Truncated`` is raised). A file that is not MCAP, a record that does
-    not parse or a stored message that does not decode is a ``BadFile`` naming its position."""
+    (``refuse_truncated``: a ``Truncated`` is raised). A file that is not MCAP or a record that
+    does not parse is a ``BadFile`` naming its position; so is a stored message that does not
+    decode, handed to ``on_bad`` (``refuse_bad``: raised; one that returns: that message is left
+    out and the reading goes on)."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     index = -1
@@ -245,12 +256,14 @@ def read_messages(
                 if (is_raw and not raw) or (topics is not None and topic not in topics):
                     continue
                 schema = schemas.get(channel.schema_id)
+                bad: BadFile | None = None
                 try:
                     payload = record.data if is_raw else _wire(channel, record.data)
                 except DecodeError as err:
-                    raise BadFile(
-                        path, _position(index, channel.topic, record.log_time, offset), str(err)
-                    ) from None
+                    bad = BadFile(path, _position(index, channel.topic, record.log_time, offset), str(err))
+                if bad is not None:  # raised here, not in the except: no DecodeError chained to it
+                    on_bad(bad)
+                    continue
                 yield RecordedMessage(
                     topic=topic,
                     payload=payload,

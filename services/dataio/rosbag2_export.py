@@ -12,10 +12,14 @@ Each message's bag timestamp is its recorded log time, ns (when the recorder rec
 ``ros2 bag record`` stamps); its header stamp, its publication wall time (the recording's publish
 time). The recording's metadata records are the bag's ``custom_data`` (``hapticflow.<name>.<key>``).
 
-Read and written in one pass. A recording cut short (a recorder killed, a copy in progress): the
-messages before the cut are written and ``on_cut`` is told where it is (the result's ``cut``). A
-file that is not MCAP, or a message that does not decode, is a ``BadFile`` and leaves no bag; so
-does a recording with no message (nothing is written, not even ``out``).
+Read and written in one pass; what is valid is written and what is not is said. A recording cut
+short (a recorder killed, a copy in progress): the messages before the cut are written and
+``on_cut`` is told where it is (the result's ``cut``). A stored message that does not decode (a
+damaged or hostile file) is left out and counted (``skipped["undecodable"]``, the first one's
+position and reason in ``undecodable``), and the rest is written. A file that is not MCAP is a
+``BadFile`` and leaves no bag; a recording with no message that decodes writes nothing, not even
+``out``. ``default_library``: the library a recording's segments are drawn from when none is given
+(its robot's speed profile's, as ``hapticflow library`` links it).
 """
 
 from __future__ import annotations
@@ -30,14 +34,15 @@ from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from schemas.keys import parse_key
-from schemas.messages import Message
+from schemas.messages import Message, RobotState
 from schemas.ros2.convert import UNREPRESENTABLE, RosMapping, RosMessage
 from schemas.ros2.typestore import STORE, TYPESTORE
 from schemas.scene import DEFAULT_SCENE, load_scene
 from services.dataio.errors import BadFile, Truncated, keep_what_was_read
-from services.dataio.mcap_files import decode_recorded, read_messages, read_metadata
+from services.dataio.mcap_files import channel_topics, decode_recorded, read_messages, read_metadata
 from services.dataio.mcap_records import OnCut
-from services.dataio.trajectories import load_segment_paths
+from services.dataio.trajectories import DEFAULT_LIBRARY_DIR, library_for, load_segment_paths
+from services.safety.profiles import DEFAULT_PROFILE
 
 BAG_VERSION: Final = 8
 STORAGE: Final = StoragePlugin.MCAP
@@ -46,24 +51,28 @@ STORAGE: Final = StoragePlugin.MCAP
 @dataclass
 class Rosbag2Export:
     """What was written: the bag (None: nothing), per topic its type and messages, the recorded
-    messages read, what had no ROS form (by reason) and where the recording was cut, if it was."""
+    messages read, what had no ROS form (by reason), the first stored message that did not decode
+    (each is ``skipped["undecodable"]``) and where the recording was cut, if it was."""
 
     bag: Path | None
     topics: dict[str, tuple[str, int]] = field(default_factory=dict)
     read: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
     cut: Truncated | None = None
+    undecodable: BadFile | None = None
 
     @property
     def messages(self) -> int:
         return sum(n for _, n in self.topics.values())
 
     def lines(self) -> list[str]:
-        """What ``hapticflow export --rosbag2`` prints: a line per topic, then the bag's."""
+        """What ``hapticflow export --rosbag2`` prints: a line per topic, then the bag's, then
+        the undecodable messages' (how many, the first one's position and reason)."""
         out = [f"{name}: {n} {msgtype}" for name, (msgtype, n) in sorted(self.topics.items())]
         if self.bag is None:
-            out.append(f"nothing written: the recording holds no message ({self.read} read)")
-            return out
+            held = "no message that decodes" if self.undecodable is not None else "no message"
+            out.append(f"nothing written: the recording holds {held} ({self.read} read)")
+            return out + self._undecodable_line()
         line = (
             f"{self.bag}: rosbag2 ({STORAGE.name.lower()}, version {BAG_VERSION}, {STORE.value} types,"
             f" metadata.yaml), {self.messages} messages on {len(self.topics)} topics"
@@ -72,7 +81,16 @@ class Rosbag2Export:
         if self.skipped:
             line += "; not in the bag: " + ", ".join(f"{r} {n}" for r, n in sorted(self.skipped.items()))
         out.append(line)
-        return out
+        return out + self._undecodable_line()
+
+    def _undecodable_line(self) -> list[str]:
+        bad = self.undecodable
+        if bad is None:
+            return []
+        n = self.skipped["undecodable"]
+        return [
+            f"not written: {n} undecodable message{'s' * (n != 1)}, the first {bad.position}: {bad.reason}"
+        ]
 
 
 class _Bag:
@@ -129,8 +147,7 @@ def export_rosbag2(
     ``FileExistsError``). ``scene``: the target points' positions and the base frame; ``library``:
     the executor's trajectory library, for ``segments`` (none: no segment trajectories, counted)."""
     recording = Path(recording)
-    if out.exists():
-        raise FileExistsError(f"{out} exists already: a bag is written into a new folder")
+    refuse_existing(out)
     paths = load_segment_paths(library) if library is not None else None
     mapping = RosMapping(load_scene(scene), paths.joint_path if paths is not None else None)
     result = Rosbag2Export(bag=None)
@@ -139,9 +156,18 @@ def export_rosbag2(
         result.cut = stop
         on_cut(stop)
 
+    def undecodable(bad: BadFile) -> None:  # counted, the first kept; the export goes on
+        result.skipped["undecodable"] += 1
+        if result.undecodable is None:
+            result.undecodable = bad
+
+    def unread(bad: BadFile) -> None:  # one read_messages could not decode: read, and left out
+        result.read += 1
+        undecodable(bad)
+
     bag = _Bag(out, _custom_data(recording))
     try:
-        for m in read_messages(recording, raw=True, on_cut=cut):
+        for m in read_messages(recording, raw=True, on_cut=cut, on_bad=unread):
             result.read += 1
             if m.raw:
                 converted: tuple[RosMessage, ...] = (mapping.raw(m.topic, m.payload, m.log_time_ns),)
@@ -150,7 +176,11 @@ def export_rosbag2(
                 if model is None or not issubclass(model, Message):
                     result.skipped["not_a_stream"] += 1
                     continue
-                message = decode_recorded(recording, m, model)
+                try:
+                    message = decode_recorded(recording, m, model)
+                except BadFile as bad:
+                    undecodable(bad)
+                    continue
                 try:
                     made = mapping.convert(message, m.publish_time_ns)
                 except UNREPRESENTABLE:
@@ -173,3 +203,46 @@ def export_rosbag2(
     bag.close()
     result.bag = out if bag.writer is not None else None
     return result
+
+
+def refuse_existing(out: Path) -> None:
+    """A bag is written into a new folder: one that exists is a ``FileExistsError``."""
+    if out.exists():
+        raise FileExistsError(f"{out} exists already: a bag is written into a new folder")
+
+
+def recorded_speed_profile(recording: Path | str) -> str | None:
+    """The speed profile the recording's robot kept: its first robot state's ``speed_profile``
+    (None: no robot state, one of before the field, or a file that does not read: the export says)."""
+    try:
+        states = tuple(t for t in channel_topics(recording) if parse_key(t).model is RobotState)
+        for m in read_messages(recording, states, on_bad=lambda bad: None) if states else ():
+            try:
+                return decode_recorded(recording, m, RobotState).speed_profile
+            except BadFile:  # an undecodable one: the next
+                continue
+    except BadFile:
+        pass
+    return None
+
+
+def default_library(recording: Path | str, folder: Path | None = None) -> tuple[Path | None, str]:
+    """The library for ``recording``'s segments when none is given, and a line saying which: its
+    robot's speed profile's link in ``folder`` (default ``DEFAULT_LIBRARY_DIR``, run/cache: where
+    ``hapticflow library --speed-profile NAME`` links it); for a recording that names no profile,
+    the paper profile's (the executor's default); else none (its segments are counted, not drawn:
+    another profile's library would give them the wrong timing)."""
+    folder = folder if folder is not None else DEFAULT_LIBRARY_DIR
+    profile = recorded_speed_profile(recording)
+    named = library_for(profile, folder) if profile is not None else None
+    paper = library_for(DEFAULT_PROFILE, folder)
+    if named is not None and named.is_file():
+        return named, f"segments from {named} (the recording's speed profile, {profile})"
+    own = "the recording names no speed profile" if profile is None else f"none for its profile {profile!r}"
+    if profile is None and paper is not None and paper.is_file():
+        return paper, f"segments from {paper}, the {DEFAULT_PROFILE} profile's ({own})"
+    looked = named if profile is not None else paper
+    return None, (
+        f"no segment trajectories ({own}; no {looked}: `hapticflow library --speed-profile NAME`"
+        " links one, or give --library)"
+    )

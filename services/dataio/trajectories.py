@@ -13,15 +13,30 @@ positions, rad, one row per time, the UR joint order) for each segment a→b, an
 from __future__ import annotations
 
 import json
+import re
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 
 from services.dataio.errors import BadFile, unopenable
 from services.dataio.mcap_records import exception_text
+
+# the executor's cache folder (services/executor/library.py DEFAULT_CACHE, which dataio may not
+# import: a stage): where `hapticflow library --speed-profile NAME` links trajectories-NAME.npz
+DEFAULT_LIBRARY_DIR: Final = Path(__file__).resolve().parents[2] / "run" / "cache"
+# a name link_named writes (a profile's name or its file's stem): no folder, no leading dot
+PROFILE_NAME: Final = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*")
+
+
+def library_for(profile: str, folder: Path = DEFAULT_LIBRARY_DIR) -> Path | None:
+    """The library file ``hapticflow library --speed-profile <profile>`` links in ``folder``
+    (``services/executor/library.py`` ``link_named``: ``trajectories-<profile>.npz``), whether
+    or not it is there; None for a name no link has (one a recording carries may be anything)."""
+    return folder / f"trajectories-{profile}.npz" if PROFILE_NAME.fullmatch(profile) else None
 
 
 @dataclass(frozen=True)

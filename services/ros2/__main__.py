@@ -41,7 +41,7 @@ from schemas.ros2.convert import RosMapping
 from schemas.ros2.topics import cell_token
 from schemas.scene import load_scene
 from services.dataio.trajectories import load_segment_paths
-from services.ros2.core import Ros2Out, published_ns
+from services.ros2.core import Ros2Out
 from services.ros2.settings import Ros2Settings
 from services.runtime import Node, Received
 from services.runtime.node import RawPublisher
@@ -70,7 +70,7 @@ def build(node: Node, settings: Ros2Settings) -> Callable[[], None] | None:
 
     def publish(message: Message, received: Received) -> None:
         by_key = publishers.setdefault(message.cell, {})
-        for out in core.messages(message, published_ns(received.pub_wall, received.recv_wall)):
+        for out in core.received(message, received.pub_wall, received.recv_wall):
             pub = by_key.get(out.key)
             if pub is None:
                 pub = by_key[out.key] = node.raw_publisher(out.key, f"ros2/{out.name}")

@@ -23,7 +23,8 @@ class RosOut:
 
 def published_ns(pub_wall: float | None, recv_wall: float) -> int:
     """A header stamp: the wall time the message was published (its attachment's), else when it
-    came (a publisher that sent no attachment)."""
+    came (a publisher that sent no attachment). A time whose ns are past a float's range (1e300 s)
+    is ``round``'s ``OverflowError``, not a number its ``ValueError``: ``Ros2Out.received`` counts them."""
     return round((pub_wall if pub_wall is not None else recv_wall) * 1e9)
 
 
@@ -31,6 +32,16 @@ class Ros2Out:
     def __init__(self, mapping: RosMapping) -> None:
         self.mapping = mapping
         self.skipped: Counter[str] = Counter()  # by reason: a standard message not made, or not serialized
+
+    def received(self, message: Message, pub_wall: float | None, recv_wall: float) -> list[RosOut]:
+        """``messages`` of a message as it came: stamped ``published_ns``, a wall time no stamp
+        holds counted ``unrepresentable`` as a value no field holds is, not raised."""
+        try:
+            stamp_ns = published_ns(pub_wall, recv_wall)
+        except UNREPRESENTABLE:
+            self.skipped["unrepresentable"] += 1
+            return []
+        return self.messages(message, stamp_ns)
 
     def messages(self, message: Message, stamp_ns: int) -> list[RosOut]:
         try:

@@ -64,9 +64,30 @@ def identity(service: str, cell: str) -> str:
     return service if cell == ALL_CELLS else f"{service}@{cell}"
 
 
-def identities(cells: Sequence[str] | None) -> list[str]:
-    """Every username of a deployment: each service per cell, the observer, the ROS 2 bridge, the router."""
+def served_cells(cells: Sequence[str] | None) -> list[str]:
+    """A deployment's cells, checked (``ValueError``, one line): each a cell name, and no two with
+    the same ROS name token (``cell-a`` and ``cell_a``, ``7`` and ``cell_7``: ``topics.cell_token``),
+    whose ros2 identities would each be granted the other's ROS keys. None: any cell (``*``)."""
     served = list(cells) if cells else [ALL_CELLS]
+    by_token: dict[str, str] = {}
+    for cell in served:
+        if cell == ALL_CELLS:
+            continue
+        if not CELL_NAME.fullmatch(cell):
+            raise ValueError(f"not a cell name: {cell!r} (letters, digits, _ and -)")
+        other = by_token.setdefault(topics.cell_token(cell), cell)
+        if other != cell:
+            raise ValueError(
+                f"cells {other!r} and {cell!r} share the ROS name {topics.cell_token(cell)!r}"
+                f" (/{topics.ROOT}/{topics.cell_token(cell)}/...): rename one"
+            )
+    return served
+
+
+def identities(cells: Sequence[str] | None) -> list[str]:
+    """Every username of a deployment: each service per cell, the observer, the ROS 2 bridge, the
+    router (the cells checked: ``served_cells``)."""
+    served = served_cells(cells)
     return [identity(s, c) for c in served for s in ROLES] + [OBSERVER, ROS2_BRIDGE, ROUTER]
 
 
@@ -164,10 +185,7 @@ def _router_rules() -> list[dict[str, Any]]:
 
 def access_control(cells: Sequence[str] | None = None) -> dict[str, Any]:
     """The ``access_control`` block of the router's config: default deny, one subject per identity."""
-    served = list(cells) if cells else [ALL_CELLS]
-    for cell in served:
-        if cell != ALL_CELLS and not CELL_NAME.fullmatch(cell):
-            raise ValueError(f"not a cell name: {cell!r} (letters, digits, _ and -)")
+    served = served_cells(cells)
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []

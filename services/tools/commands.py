@@ -67,7 +67,15 @@ def status(
 
 
 def _cell_list(cells: str) -> list[str] | None:
-    return [c.strip() for c in cells.split(",") if c.strip()] or None
+    """``--cells``, split; one the access control cannot tell apart (``acl.served_cells``) is refused."""
+    from services.tools.acl import served_cells
+
+    listed = [c.strip() for c in cells.split(",") if c.strip()] or None
+    try:
+        served_cells(listed)
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="--cells") from None
+    return listed
 
 
 @secure_app.command("credentials")

@@ -136,13 +136,15 @@ def _write_private(path: Path, text: str) -> None:
 def write_credentials(
     out: Path, layout: Layout, cells: Sequence[str] | None = None, rotate: bool = False
 ) -> list[Path]:
-    """Write the dictionary and every identity's profile into ``out`` (mode 0700); returns the files."""
+    """Write the dictionary and every identity's profile into ``out`` (mode 0700); returns the files.
+    A cell list ``acl.served_cells`` refuses is a ``ValueError`` before anything is written."""
+    identities = acl.identities(cells)
     out.mkdir(parents=True, exist_ok=True)
     out.chmod(0o700)
     users = {} if rotate else read_users(out / "users.txt")
-    for user in acl.identities(cells):
+    for user in identities:
         users.setdefault(user, new_password())
-    names = set(acl.identities(cells))
+    names = set(identities)
     users = {u: p for u, p in users.items() if u in names}  # identities of cells no longer served go
     written = [out / "users.txt"]
     _write_private(written[0], "".join(f"{u}:{p}\n" for u, p in users.items()))

@@ -4,12 +4,16 @@ key; default deny)."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import pytest
 import zenoh
+from typer.testing import CliRunner
 
 from schemas import keys
+from schemas.ros2 import topics
+from services.cli import app
 from services.tools import acl
 
 pytestmark = pytest.mark.unit
@@ -70,3 +74,25 @@ def test_the_ros2_bridge_receives_the_ros_keys_and_nothing_else() -> None:
             assert not allowed(control, user, flow, message, stream.key("cell0")), (stream, message)
     assert not allowed(control, user, "ingress", "liveliness_token", keys.liveliness("cell0", "ros2"))
     assert not allowed(control, user, "ingress", "query", keys.status_key("cell0", "ros2"))
+
+
+@pytest.mark.parametrize(("a", "b"), [("cell-a", "cell_a"), ("7", "cell_7")])
+def test_cells_with_one_ros_name_are_refused_before_any_identity_is_made(
+    a: str, b: str, tmp_path: Path
+) -> None:
+    """``ros2@cell-a`` would be granted puts on ``cell_a``'s ROS keys (both are ``cell_a`` in a ROS
+    name): the access control, the identities and the credentials refuse the list, in one line."""
+    from services.tools.credentials import Layout, write_credentials
+
+    assert topics.cell_token(a) == topics.cell_token(b)
+    said = rf"cells '{a}' and '{b}' share the ROS name '{topics.cell_token(b)}'"
+    for make in (acl.access_control, acl.identities):
+        with pytest.raises(ValueError, match=said):
+            make(["cell0", a, b])
+    with pytest.raises(ValueError, match=said):
+        write_credentials(tmp_path / "secrets", Layout(), ["cell0", a, b])
+    assert not (tmp_path / "secrets").exists()  # nothing written
+    result = CliRunner().invoke(app, ["secure", "acl", "--cells", f"cell0,{a},{b}"])
+    assert result.exit_code == 2 and "Invalid value for --cells" in result.output
+    assert "share the ROS name" in " ".join(result.output.replace("│", " ").split())
+    assert acl.identity("ros2", a) in acl.identities(["cell0", a])  # either alone is a cell

@@ -199,6 +199,22 @@ def test_a_message_with_no_ros_form_is_counted_not_raised() -> None:
     assert unbounded.skipped == {"no_library": 1, "unrepresentable": 2}
 
 
+@pytest.mark.parametrize(
+    ("pub_wall", "skipped"), [(1e300, 1), (-1e300, 1), (math.inf, 1), (math.nan, 1), (1e12, 2)]
+)
+def test_a_publication_time_no_stamp_holds_is_counted_unrepresentable(pub_wall: float, skipped: int) -> None:
+    """An attachment's wall time past a float's range in ns (1e300 s: ``round`` overflows) or not a
+    number is counted once, as any value no ROS field holds is, not raised (it was the handler's
+    error); one past builtin_interfaces' int32 seconds (1e12 s), once per ROS message (joint_states,
+    prop_pose) as before. The next message goes out."""
+    core = Ros2Out(convert.RosMapping(SCENE, None, custom=False))
+    assert core.received(state(joints=(0.0,) * 6), pub_wall, 2.0) == []
+    assert core.skipped == {"unrepresentable": skipped}
+    (joints, _pose) = core.received(state(joints=(0.0,) * 6), None, 2.0)  # none: when it came
+    decoded: Any = reference_typestore().deserialize_cdr(joints.cdr, ROS_TYPES[joints.name])
+    assert stamp_ns(decoded.header) == 2 * 10**9
+
+
 def test_the_standard_types_have_the_same_fields_in_humble_and_jazzy() -> None:
     """So a Jazzy subscriber reads the Humble CDR: the wire is the same, field for field."""
     humble, jazzy = get_typestore(Stores.ROS2_HUMBLE), get_typestore(Stores.ROS2_JAZZY)
