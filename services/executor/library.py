@@ -23,8 +23,10 @@ import hashlib
 import itertools
 import json
 import math
+import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -586,10 +588,44 @@ def zone_speed(
     return limits.vm_m_s if robot else limits.vr_m_s
 
 
-def build(scene: Scene, limits: Limits = Limits(), pairs: Iterable[tuple[int, int]] | None = None) -> Library:
-    """Every ordered pair's segment (``pairs``: only those, a library for a test or a look)."""
+PAIRS_PER_WORKER = 40  # fewer and one process plans them sooner than several start
+
+
+def build(
+    scene: Scene,
+    limits: Limits = Limits(),
+    pairs: Iterable[tuple[int, int]] | None = None,
+    workers: int | None = None,
+) -> Library:
+    """Every ordered pair's segment (``pairs``: only those, a library for a test or a look), the
+    pairs shared out over ``workers`` processes (default: one per core), each with a simulation
+    of its own: each pair is planned on its own, so the library is the same however many."""
+    ids = sorted(point_configurations(scene))
+    every = [(a, b) for a in ids for b in ids if a != b] if pairs is None else list(pairs)
+    # a worker costs a process start and a simulation (~1 s); a pair's planning ~0.1 s
+    workers = min(workers or os.cpu_count() or 1, len(every) // PAIRS_PER_WORKER)
+    if workers <= 1:
+        return _build(scene, limits, every)
+    context = multiprocessing.get_context("spawn")  # pybullet's state is per process: none inherited
+    with ProcessPoolExecutor(workers, mp_context=context) as pool:
+        parts = list(
+            pool.map(
+                _build, [scene] * workers, [limits] * workers, [every[i::workers] for i in range(workers)]
+            )
+        )
+    segments = {k: v for part in parts for k, v in part.segments.items()}
+    unsafe = {k: v for part in parts for k, v in part.unsafe.items()}
+    order = {pair: i for i, pair in enumerate(every)}  # the serial build's order
+    return Library(
+        dict(sorted(segments.items(), key=lambda kv: order[kv[0]])),
+        dict(sorted(unsafe.items(), key=lambda kv: order[kv[0]])),
+        parts[0].configurations,
+    )
+
+
+def _build(scene: Scene, limits: Limits, pairs: Iterable[tuple[int, int]]) -> Library:
     configurations = point_configurations(scene)
-    wanted = None if pairs is None else set(pairs)
+    wanted = set(pairs)
     sim = SimUR5(scene)
     segments: dict[tuple[int, int], Segment] = {}
     unsafe: dict[tuple[int, int], str] = {}
@@ -597,7 +633,7 @@ def build(scene: Scene, limits: Limits = Limits(), pairs: Iterable[tuple[int, in
         ids = sorted(configurations)
         for a in ids:
             for b in ids:
-                if a == b or (wanted is not None and (a, b) not in wanted):
+                if a == b or (a, b) not in wanted:
                     continue
                 pa, pb = scene.point(a).position, scene.point(b).position
                 speed = segment_speed(scene, pa, pb, limits)
