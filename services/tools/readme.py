@@ -974,25 +974,30 @@ def _ros_counts(r: dict[str, Any]) -> str:
     )
 
 
-def lsl_in(src: Source) -> str:
-    r = src.json("lsl.json")
+def _lsl_run(r: dict[str, Any]) -> str:
     lat, d = r["latency_ms"], r["decisions"]
     rates = list(r["frame_rate_hz"].values())
+    return (
+        f"the recorder saw **{r['frames_recorded']} of {r['frames_in_session']} frames and"
+        f" {len(r['trials_recorded'])} of {r['trials_in_session']} trials**, each trial's frames as many as"
+        f" the session's, at {min(rates):.2f}–{max(rates):.2f} frames/s; from the outlet to the frame on the"
+        f" bus **p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms** (max {lat['max']:.2f} ms, one machine's"
+        f" clock); the decisions those of the session replayed in one process on"
+        f" **{d['frames_agreeing']:.2%} of frames**, every trial's last"
+        f" ({d['finals_equal']} of {d['trials']})"
+    )
+
+
+def lsl_in(src: Source) -> str:
+    one, split = src.json("lsl.json"), src.json("lsl-split.json")
     text = [
-        f"Here, `{Path(r['session']).name}` played out by `hapticflow lsl-replay` into the five processes"
-        f" (`--source lsl`): the recorder saw **{r['frames_recorded']} of {r['frames_in_session']} frames"
-        f" and {len(r['trials_recorded'])} of {r['trials_in_session']} trials**, each trial's frames as many"
-        f" as the session's, at {min(rates):.2f}–{max(rates):.2f} frames/s; from the outlet to the frame on"
-        f" the bus **p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms** (max {lat['max']:.2f} ms, one"
-        f" machine's clock); the decisions those of the session replayed in one process on"
-        f" **{d['frames_agreeing']:.2%} of frames**, every trial's last ({d['finals_equal']} of"
-        f" {d['trials']}). Messages recorded: "
-        + ", ".join(f"{n} {c}" for n, c in r["messages"].items())
-        + ".",
+        f"Here, `{Path(one['session']).name}` played out by `hapticflow lsl-replay` as one stream into the"
+        f" five processes (`--source lsl`): {_lsl_run(one)}. As three streams (`--split`: hand, head, gaze,"
+        f" as a lab's devices send them), `{Path(split['session']).name}`: {_lsl_run(split)}.",
         "",
-        _ros_counts(r),
+        _ros_counts(one),
         "",
-        made_by(r),
+        made_by(one, split),
     ]
     return "\n".join(text)
 
@@ -1052,7 +1057,7 @@ RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
         replay,
     ),
     "latency": (("results/bench/latency-10min.json",), latency),
-    "lsl": (("results/bench/lsl.json",), lsl_in),
+    "lsl": (("results/bench/lsl.json", "results/bench/lsl-split.json"), lsl_in),
     "soak": (("results/bench/soak-10min.json",), soak),
     "scene": (("results/bench/latency-no-scene.json", "results/bench/latency-scene.json"), scene_cost),
     "view": (("results/bench/view.json",), view),
