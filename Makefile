@@ -37,8 +37,9 @@ install: $(STAMP)
 
 # Every machine installs the same set: requirements.lock pins every package (build backend included)
 # with its hashes, and nothing outside it is installed (--no-deps). `make lock` regenerates it. uv
-# installs it (here 83 s with pip, 7 s with uv's cache warm), from a throwaway venv of its own, so
-# uv is never a dependency of the project; pip checks the result.
+# installs it (here 83 s with pip, 30 s with uv), from a throwaway venv of its own, so uv is never a
+# dependency of the project; compiled to bytecode as pip does (without it every process of the
+# tests compiled its imports again: the suite ran 1.35× slower); pip checks the result.
 UV_VERSION := 0.13.15
 UV := run/uv/bin/uv
 $(UV):
@@ -47,7 +48,7 @@ $(UV):
 $(STAMP): pyproject.toml requirements.lock | $(UV)
 	@$(PY) -c 'import sys; v = sys.version_info[:2]; sys.exit(None if v == (3, 11) else f"hapticflow needs Python 3.11 (requirements.lock is locked for it), found {v[0]}.{v[1]}: set PY=")'
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(UV) pip install --quiet --python $(BIN)/python --require-hashes --no-deps -r requirements.lock
+	$(UV) pip install --quiet --compile-bytecode --python $(BIN)/python --require-hashes --no-deps -r requirements.lock
 	$(UV) pip install --quiet --python $(BIN)/python --no-deps --no-build-isolation -e .
 	$(BIN)/python -m pip check
 	touch $(STAMP)
