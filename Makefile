@@ -36,22 +36,22 @@ export HF_ENDPOINT HF_BRIDGE_ARGS HF_SPEED_PROFILE
 install: $(STAMP)
 
 # Every machine installs the same set: requirements.lock pins every package (build backend included)
-# with its hashes, and nothing outside it is installed (--no-deps). `make lock` regenerates it. uv
-# installs it (here 83 s with pip, 30 s with uv), from a throwaway venv of its own, so uv is never a
-# dependency of the project; compiled to bytecode as pip does (without it every process of the
-# tests compiled its imports again: the suite ran 1.35× slower); pip checks the result.
+# with its hashes, and nothing outside it is installed (--no-deps). `make lock` regenerates it. pip
+# installs it: uv did so in 30 s instead of 83 s here, but the processes of the tests then ran about
+# 20 % slower (tests/faults/test_supervised_kills.py 30 s → 36–39 s, the whole suite 14:23 → 16:02;
+# cause not found), which cost more than it saved.
+$(STAMP): pyproject.toml requirements.lock
+	@$(PY) -c 'import sys; v = sys.version_info[:2]; sys.exit(None if v == (3, 11) else f"hapticflow needs Python 3.11 (requirements.lock is locked for it), found {v[0]}.{v[1]}: set PY=")'
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
+	touch $(STAMP)
+
 UV_VERSION := 0.13.15
 UV := run/uv/bin/uv
 $(UV):
 	$(PY) -m venv run/uv && run/uv/bin/python -m pip install --quiet uv==$(UV_VERSION)
-
-$(STAMP): pyproject.toml requirements.lock | $(UV)
-	@$(PY) -c 'import sys; v = sys.version_info[:2]; sys.exit(None if v == (3, 11) else f"hapticflow needs Python 3.11 (requirements.lock is locked for it), found {v[0]}.{v[1]}: set PY=")'
-	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(UV) pip install --quiet --compile-bytecode --python $(BIN)/python --require-hashes --no-deps -r requirements.lock
-	$(UV) pip install --quiet --python $(BIN)/python --no-deps --no-build-isolation -e .
-	$(BIN)/python -m pip check
-	touch $(STAMP)
 
 # Resolves pyproject.toml (its [dev] extra and its build backend) into requirements.lock with uv,
 # run from a throwaway venv so that uv itself is never a dependency of the project. The pins
