@@ -183,7 +183,7 @@ def wait_alive(node: Node, cell: str, alive: set[str], timeout: float = 120.0) -
 SOAK_SERVICES = ("router", "predictor", "selector", "executor", "recorder", "bridge")
 
 
-def _percentile(values: list[float], q: float) -> float | None:
+def percentile(values: list[float], q: float) -> float | None:
     if not values:
         return None
     ordered = sorted(values)
@@ -264,8 +264,8 @@ def bench_soak(
                 sample: dict[str, Any] = {
                     "t_s": round(now - started, 1),
                     "rss_mb": {n: rss_mb(stack.procs[n].pid) for n in SOAK_SERVICES},
-                    "e2e_p50_ms": _percentile(e2e, 50),
-                    "e2e_p99_ms": _percentile(e2e, 99),
+                    "e2e_p50_ms": percentile(e2e, 50),
+                    "e2e_p99_ms": percentile(e2e, 99),
                     "e2e_max_ms": max(e2e) if e2e else None,
                     **window,
                     "loadavg_1min": os.getloadavg()[0],

@@ -34,7 +34,7 @@ from services.dataio.lsl_replay import play
 from services.dataio.mcap_files import stream_messages
 from services.dataio.rosbag2_export import export_rosbag2
 from services.dataio.sessions import load_session
-from services.evaluation.bench_live import _percentile
+from services.evaluation.bench_live import percentile
 from services.evaluation.chain import ServiceArgs
 from services.evaluation.inprocess import session_messages
 from services.executor.library import DEFAULT_CACHE
@@ -185,8 +185,8 @@ def bench_lsl(
         "frame_rate_hz": {s.trial: round(s.frames / s.duration_s, 2) for s in summaries if s.duration_s > 0},
         "rejected": dict(sum((Counter(s.rejected) for s in summaries), Counter())),
         "latency_ms": {
-            "p50": _percentile(lat_ms, 50),
-            "p99": _percentile(lat_ms, 99),
+            "p50": percentile(lat_ms, 50),
+            "p99": percentile(lat_ms, 99),
             "max": max(lat_ms, default=None),
             "n": len(lat_ms),
             "what": "frame received on the bus (a Zenoh subscriber) minus its LSL timestamp: the time"

@@ -109,6 +109,7 @@ class Resampler:
     stats: ResampleStats = field(default_factory=ResampleStats)
     _streams: dict[str, _Stream] = field(init=False)
     _tracks: dict[TrackerField, deque[tuple[float, Value | None]]] = field(init=False)
+    _hold: dict[TrackerField, float] = field(init=False)
     _next_tick: float | None = None
     _last_tick: float = -math.inf
     _ready_at: float | None = None  # when the hand first covered the next tick (waiting for others)
@@ -118,6 +119,7 @@ class Resampler:
     def __post_init__(self) -> None:
         self._streams = {name: _Stream(spec, self.started) for name, spec in self.streams.items()}
         self._tracks = {f: deque() for spec in self.streams.values() for f in spec.fields}
+        self._hold = {f: s.hold_s() for s in self._streams.values() for f in s.spec.fields}  # per field, once
 
     def restream(
         self, streams: dict[str, StreamSpec], hand_stream: str, pass_through: bool, now: float
@@ -235,7 +237,7 @@ class Resampler:
         return TrialMark(m.marker, frame_t if math.isfinite(frame_t) else m.t)  # an end before any frame
 
     def _sample_at(self, tick: float) -> TrackerSample | None:
-        hold = {f: s.hold_s() for s in self._streams.values() for f in s.spec.fields}
+        hold = self._hold
         values = {name: self._value_at(track, tick, name, hold[name]) for name, track in self._tracks.items()}
         hand = values.pop(TrackerField.HAND, None)
         if hand is None:
