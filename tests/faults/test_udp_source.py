@@ -34,6 +34,7 @@ FLOOD_S = 0.3
 SETTLE_S = 1.0  # the bound: 34 Hz again one second after any hostile datagram
 WINDOW_S = 1.0  # ... over the second that follows
 FLOODED = "20 000 datagrams in 0.3 s"
+PREPARE_S = 0.3  # a case's datagrams are built before the moment they are stamped for
 
 
 @dataclass
@@ -124,8 +125,12 @@ def test_no_datagram_stops_the_live_feed(tmp_path: Path, endpoint: str) -> None:
                 rows = []
                 with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as attacker:
                     for name, (make, reason) in CASES.items():
-                        datagrams = make(tracker.now())
-                        at, before = tracker.now(), rss_mb(bridge.pid)
+                        # stamped for a moment just ahead, and sent from then: building 20 000
+                        # datagrams takes tens of ms on a slow machine, which would leave the
+                        # flood behind the real stream (out_of_order, not the rate's to cut)
+                        at, before = tracker.now() + PREPARE_S, rss_mb(bridge.pid)
+                        datagrams = make(at)
+                        wait_until(lambda: tracker.now() >= at, 10, "the moment", interval=0.001)  # noqa: B023
                         start = time.monotonic()
                         for k, datagram in enumerate(datagrams):
                             attacker.sendto(datagram, ("127.0.0.1", port))
@@ -160,7 +165,7 @@ def test_no_datagram_stops_the_live_feed(tmp_path: Path, endpoint: str) -> None:
             lost = [t for t in tracker.sent if at <= t < end + SETTLE_S and t not in published]
             assert lost == [], f"{name}: real samples lost {lost}"
         assert len(real) >= 0.9 * FRAME_RATE_HZ * WINDOW_S, f"{name}: the tracker itself fell behind"
-        assert reason in status.rejected, (name, dict(status.rejected))
+        assert reason in status.rejected, f"{name}: {reason} not among {dict(status.rejected)}"
         assert after - before < 20, f"{name}: the bridge grew {after - before:.1f} MB"
     # the flood became at most the contract's rate (tracker and attacker together)
     _, _, at, end, *_ = rows[-1]
