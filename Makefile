@@ -91,13 +91,16 @@ up: library $(UP_DEPS)
 	@$(BIN)/supervisord -c $(SUPERVISOR_CONF)
 
 # the tests ride the paper's library (the iso15066 tests build the few segments they need); the
-# pure unit tests run on every core (pytest-xdist), the rest one at a time: they start the
-# processes and hold them to 34 Hz, which a second suite beside them would disturb
+# pure unit tests run on every core (pytest-xdist); the rest, which start the processes and hold
+# them to 34 Hz, two at a time: a 34 Hz pipeline takes ~0.4 of a core here, so two fit on two
+# cores (measured: 397 s instead of 665-738 s, every test passing); tests that share a machine-wide
+# resource (this checkout's run/, Ray's default ports) carry one xdist_group and run one at a time
 TEST_WORKERS ?= auto
+PROCESS_TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/hapticflow library --speed-profile paper
 	$(BIN)/python -m pytest tests/unit -n $(TEST_WORKERS)
-	$(BIN)/python -m pytest --ignore=tests/unit
+	$(BIN)/python -m pytest --ignore=tests/unit -n $(PROCESS_TEST_WORKERS) --dist loadgroup
 
 # every run of both speed profiles in-process, and through the five processes every strategy and
 # mode on the first session's first 4 trials (their metrics compared trial by trial); eval-full

@@ -21,7 +21,9 @@ from services.dataio.sessions import SESSIONS_DIR
 from services.stack import HAPTICFLOW, REPO
 from tests.conftest import free_port, wait_until
 
-pytestmark = pytest.mark.integration
+# the Ray instances of this file and of tests/security/test_ray_listeners.py take Ray's default ports
+# beside the ones given (its dashboard agent's, its client server's): one at a time under pytest-xdist
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("ray")]
 SESSION = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
 GRID = ["--sweep", "r=0.1,0.3", "--strategies", "STD,STG", "--executor-mode", "complete", "--no-figures"]
 RAY = str(Path(sys.executable).with_name("ray"))

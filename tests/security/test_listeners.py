@@ -27,6 +27,7 @@ from tests.security.sockets import descendants, listeners, on_loopback
 
 pytestmark = [
     pytest.mark.security,
+    pytest.mark.xdist_group("make_up"),  # each `make up` writes this checkout's run/: one at a time
     pytest.mark.skipif(shutil.which("ss") is None, reason="ss (iproute2) reads the sockets"),
     pytest.mark.skipif(shutil.which("make") is None, reason="make runs `make up`"),
 ]

@@ -28,6 +28,7 @@ from tests.security.sockets import descendants, listeners, on_loopback
 
 pytestmark = [
     pytest.mark.security,
+    pytest.mark.xdist_group("ray"),  # beside tests/integration/test_sweep.py's: one Ray at a time
     pytest.mark.skipif(shutil.which("ss") is None, reason="ss (iproute2) reads the sockets"),
 ]
 START_S = 120  # a Ray start and a task per CPU on a loaded 2-core machine (~5 s when idle)

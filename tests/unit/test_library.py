@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -48,36 +45,76 @@ def test_zone_speeds_and_joint_limits_hold_at_1_khz(library: Library) -> None:
         assert np.abs(joints).max() <= ur5.JOINT_LIMIT_RAD
 
 
+def _reach_bound_m(sim: SimUR5) -> float:
+    """A bound on the distance from any joint's axis to any point of the links beyond it, at any
+    configuration: the chain's joint-to-joint offsets summed, plus the farthest corner of any link's
+    bounding box from that link's frame (a box holds its link's shapes whatever the pose)."""
+    pb, body, client = sim.pb, sim.body, sim.client
+    links = range(pb.getNumJoints(body, physicsClientId=client))
+    origin = {i: np.array(pb.getLinkState(body, i, physicsClientId=client)[4]) for i in links}
+    offsets = 0.0
+    for i in links:
+        parent = pb.getJointInfo(body, i, physicsClientId=client)[16]
+        offsets += float(np.linalg.norm(origin[i] - origin[parent])) if parent >= 0 else 0.0
+    extent = 0.0
+    for i in links:
+        low, high = (np.array(c) for c in pb.getAABB(body, i, physicsClientId=client))
+        corners = np.array(
+            [[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])]
+        )
+        extent = max(extent, float(np.linalg.norm(corners - origin[i], axis=1).max()))
+    return offsets + extent
+
+
 def _worst_clearance(
-    segments: list[tuple[tuple[int, int], np.ndarray, np.ndarray, float]],
-) -> tuple[float, tuple[int, int] | None]:
-    """The smallest clearance over ``segments`` (pair, t, q, duration), every millisecond, in a
-    simulation of this process's own."""
+    segments: list[tuple[tuple[int, int], np.ndarray, np.ndarray, float]], floor_m: float
+) -> tuple[float, tuple[int, int] | None, int, int]:
+    """The smallest clearance placed over ``segments`` (pair, t, q, duration), every millisecond
+    held above ``floor_m``; how many milliseconds there are, how many were placed (in a simulation of
+    this process's own). The brute force, every millisecond placed, found the same 0.057 m on 1 → 11.
+
+    A millisecond is placed, or certified by the last one placed: a point of a revolute chain moves
+    at most ``R · Σ|q̇_j|`` (``R``: ``_reach_bound_m``), so from a clearance ``c`` the clearance is at
+    least ``c − R·L1`` after a joint path of L1 length ``L1``, and every millisecond where that stays
+    above ``floor_m`` holds without a placement. Where the margin is small, every millisecond is
+    placed. Each placement also checks the bound against the last: it must hold between them."""
     sim = SimUR5(SCENE)
     worst: tuple[float, tuple[int, int] | None] = (np.inf, None)
+    total = placed = 0
     try:
+        sim.place(np.zeros(6))
+        reach = _reach_bound_m(sim)
         for pair, t, q, duration_s in segments:
             fine = np.arange(0.0, duration_s, 0.001)
-            for row in np.column_stack([np.interp(fine, t, q[:, j]) for j in range(6)]):
-                sim.place(row)
+            joints = np.column_stack([np.interp(fine, t, q[:, j]) for j in range(6)])
+            path = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(joints, axis=0)).sum(axis=1))]) * reach
+            total += len(fine)
+            i, last = 0, None
+            while i < len(fine):
+                sim.place(joints[i])
                 clearance = sim.human_clearance_m()
+                placed += 1
+                if last is not None:  # the bound between two placements, as measured
+                    assert abs(clearance - last[1]) <= path[i] - path[last[0]] + 1e-6, (pair, i)
+                last = (i, clearance)
                 if clearance < worst[0]:
                     worst = (clearance, pair)
+                # the first millisecond after i the bound cannot certify (≥ i + 1)
+                i = max(i + 1, int(np.searchsorted(path, path[i] + clearance - floor_m, side="right")))
     finally:
         sim.close()
-    return worst
+    return worst[0], worst[1], total, placed
 
 
 def test_clearance_from_the_human_sphere_holds_at_1_khz_in_simulation(library: Library) -> None:
-    """Every trajectory, every millisecond (~1.2 M placements), split over the machine's cores."""
+    """Every trajectory, every millisecond (~1.3 M of them), each placed in simulation or certified
+    by a bound on the arm's motion from the last one placed."""
     segments = [(pair, seg.t, seg.q, seg.duration_s) for pair, seg in library.segments.items()]
-    workers = max(1, min(os.cpu_count() or 1, 4))
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        parts = list(pool.map(_worst_clearance, [segments[i::workers] for i in range(workers)]))
-    worst = min(parts, key=lambda w: w[0])
-    assert sum(len(segments[i::workers]) for i in range(workers)) == len(library.segments)
-    print(f"\nsmallest clearance at 1 kHz: {worst[0]:.3f} m on {worst[1]}")
-    assert worst[0] >= Limits().min_clearance_m
+    floor = Limits().min_clearance_m
+    worst, pair, total, placed = _worst_clearance(segments, floor)
+    print(f"\nsmallest clearance at 1 kHz: {worst:.3f} m on {pair} ({placed} of {total} ms placed)")
+    assert total > 1_000_000  # every segment's every millisecond went through the loop
+    assert worst >= floor
 
 
 def test_the_cache_is_reused_and_keyed_by_scene(library: Library, tmp_path: Path) -> None:
