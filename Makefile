@@ -100,7 +100,7 @@ PROCESS_TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/hapticflow library --speed-profile paper
 	$(BIN)/python -m pytest tests/unit -n $(TEST_WORKERS)
-	$(BIN)/python -m pytest --ignore=tests/unit -n $(PROCESS_TEST_WORKERS) --dist loadgroup
+	$(BIN)/python -m pytest --ignore=tests/unit -n $(PROCESS_TEST_WORKERS) --dist loadgroup --durations=15
 
 # every run of both speed profiles in-process, and through the five processes every strategy and
 # mode on the first session's first 4 trials (their metrics compared trial by trial); eval-full
