@@ -51,6 +51,10 @@ class LiveSource(Protocol):
 
     def samples(self) -> Iterator[Reading | None]: ...
 
+    def status(self) -> dict[str, int]:
+        """The source's own counters (a socket's drops, streams opened), in the bridge's status."""
+        ...
+
     def close(self) -> None: ...
 
 

@@ -201,12 +201,7 @@ class LiveFeed:
     def _status(self) -> dict[str, float | int | str]:
         extra = self.link.status()
         extra["clock_resyncs"] = self.checks.clock.resyncs
-        kernel_drops = getattr(self.source, "kernel_drops", None)
-        if kernel_drops is not None:  # only where the platform reports them
-            extra["kernel_drops"] = kernel_drops
-        source_status = getattr(self.source, "status", None)
-        if callable(source_status):
-            extra.update(source_status())
+        extra.update(self.source.status())
         return extra
 
     def _mark(self, mark: TrialMark) -> None:

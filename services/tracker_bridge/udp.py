@@ -127,6 +127,10 @@ class UdpJsonSource:
                 arrived = now_mono - min(max(now_real - (sec + nsec * 1e-9), 0.0), 60.0)  # its age, bounded
         return bytes(self._buffer[: min(size, len(self._buffer))]), size, str(sender[0]), arrived
 
+    def status(self) -> dict[str, int]:
+        """The datagrams the kernel dropped on a full queue, where the platform reports them."""
+        return {} if self.kernel_drops is None else {"kernel_drops": self.kernel_drops}
+
     def samples(self) -> Iterator[Reading | None]:
         """A reading (a sample or a bad one), or None when nothing arrived within the poll period."""
         while True:
