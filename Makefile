@@ -93,8 +93,9 @@ up: library $(UP_DEPS)
 # the tests ride the paper's library (the iso15066 tests build the few segments they need); the
 # pure unit tests run on every core (pytest-xdist); the rest, which start the processes and hold
 # them to 34 Hz, two at a time: a 34 Hz pipeline takes ~0.4 of a core here, so two fit on two
-# cores (measured: 397 s instead of 665-738 s, every test passing); tests that share a machine-wide
-# resource (this checkout's run/, Ray's default ports) carry one xdist_group and run one at a time
+# cores (measured: 356-409 s instead of 617-738 s, every test passing); the tests that share a
+# machine-wide resource (this checkout's run/, Ray's default ports, the netns subnets, the secure
+# stack of test_secure.py) share an xdist_group per resource and run one after the other
 TEST_WORKERS ?= auto
 PROCESS_TEST_WORKERS ?= 2
 test: $(STAMP)

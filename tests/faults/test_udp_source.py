@@ -130,18 +130,20 @@ def test_no_datagram_stops_the_live_feed(tmp_path: Path, endpoint: str) -> None:
                         # flood behind the real stream (out_of_order, not the rate's to cut)
                         at, before = tracker.now() + PREPARE_S, rss_mb(bridge.pid)
                         datagrams = make(at)
-                        wait_until(lambda: tracker.now() >= at, 10, "the moment", interval=0.001)  # noqa: B023
+                        assert tracker.now() < at, f"{name}: building its datagrams took over {PREPARE_S} s"
+                        time.sleep(max(at - tracker.now(), 0.0))
+                        late = tracker.now() - at  # past the flood's 10 ms lead, it is behind the stream
                         start = time.monotonic()
                         for k, datagram in enumerate(datagrams):
                             attacker.sendto(datagram, ("127.0.0.1", port))
                             if len(datagrams) > 1 and k % 2000 == 0:  # the flood spread over FLOOD_S
                                 time.sleep(max(start + FLOOD_S * k / len(datagrams) - time.monotonic(), 0))
                         sent_s = time.monotonic() - start
-                        end = at + sent_s
+                        end = at + late + sent_s
                         until = end + SETTLE_S + WINDOW_S + 0.2
                         wait_until(lambda: tracker.now() > until, 10, "the window")  # noqa: B023
                         assert bridge.poll() is None, procs.log("bridge")[-3000:]
-                        rows.append((name, reason, at, end, sent_s, before, rss_mb(bridge.pid)))
+                        rows.append((name, reason, at, end, sent_s, before, rss_mb(bridge.pid), late))
             finally:
                 tracker.stop()
             wait_until(lambda: frames[-1].stamp >= tracker.sent[-1], 10, "the tracker's last frame")
@@ -153,7 +155,7 @@ def test_no_datagram_stops_the_live_feed(tmp_path: Path, endpoint: str) -> None:
     print(
         f"\n{'case':38} {'reason':12} {'frames 1-2 s after':>18} {'sent in':>8} {'gap ms':>7} {'RSS MB':>14}"
     )
-    for name, reason, at, end, sent_s, before, after in rows:
+    for name, reason, at, end, sent_s, before, after, late in rows:
         real = [t for t in tracker.sent if end + SETTLE_S <= t < end + SETTLE_S + WINDOW_S]
         got = [t for t in real if t in published]
         memory = f"{before:6.1f}→{after:6.1f}"
@@ -165,7 +167,9 @@ def test_no_datagram_stops_the_live_feed(tmp_path: Path, endpoint: str) -> None:
             lost = [t for t in tracker.sent if at <= t < end + SETTLE_S and t not in published]
             assert lost == [], f"{name}: real samples lost {lost}"
         assert len(real) >= 0.9 * FRAME_RATE_HZ * WINDOW_S, f"{name}: the tracker itself fell behind"
-        assert reason in status.rejected, f"{name}: {reason} not among {dict(status.rejected)}"
+        assert reason in status.rejected, (
+            f"{name} (sent {late * 1e3:.1f} ms after its stamps): {reason} not among {dict(status.rejected)}"
+        )
         assert after - before < 20, f"{name}: the bridge grew {after - before:.1f} MB"
     # the flood became at most the contract's rate (tracker and attacker together)
     _, _, at, end, *_ = rows[-1]

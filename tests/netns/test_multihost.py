@@ -82,7 +82,8 @@ from services.tools.credentials import Layout, write_credentials
 from services.tools.relay import Faults, Relay
 from tests.conftest import wait_until
 
-pytestmark = pytest.mark.netns
+# both files draw a random 10.200-254.x subnet in the root namespace: one at a time under xdist
+pytestmark = [pytest.mark.netns, pytest.mark.xdist_group("netns")]
 
 SESSION = SESSIONS_DIR / "real" / "kinesis-cc25.mcap"
 PORT = 7447

@@ -25,7 +25,8 @@ from schemas.messages import ServiceStatus
 from services.runtime import open_session
 from tests.conftest import free_port, processes, wait_until
 
-pytestmark = pytest.mark.netns
+# both files draw a random 10.200-254.x subnet in the root namespace: one at a time under xdist
+pytestmark = [pytest.mark.netns, pytest.mark.xdist_group("netns")]
 CELL = "udpsenders"
 
 

@@ -38,6 +38,7 @@ from tests.conftest import unique_cell, wait_until
 from tests.rerun_check import column, ns
 
 pytestmark = [
+    pytest.mark.xdist_group("secure"),  # one worker starts the module's secure stack, once
     pytest.mark.security,
     pytest.mark.skipif(
         shutil.which("openssl") is None, reason="openssl is needed to make the dev certificates"

@@ -10,7 +10,7 @@ import pytest
 
 from schemas.scene import load_scene
 from services.executor.library import Library, Limits, load_or_build, peak_tcp_speed, robot_side
-from services.executor.robot import SimUR5
+from services.executor.robot import ClearanceBound, SimUR5
 from services.kinematics import ur5
 from services.stack import REPO
 
@@ -48,7 +48,9 @@ def test_zone_speeds_and_joint_limits_hold_at_1_khz(library: Library) -> None:
 def _reach_bound_m(sim: SimUR5) -> float:
     """A bound on the distance from any joint's axis to any point of the links beyond it, at any
     configuration: the chain's joint-to-joint offsets summed, plus the farthest corner of any link's
-    bounding box from that link's frame (a box holds its link's shapes whatever the pose)."""
+    bounding box from that link's frame (the distance from a frame to its link's shapes does not
+    depend on the pose, and a box holds the shapes). Read from pybullet, apart from
+    ``ur5.reach_bounds``, which the executor's own ``ClearanceBound`` certifies with."""
     pb, body, client = sim.pb, sim.body, sim.client
     links = range(pb.getNumJoints(body, physicsClientId=client))
     origin = {i: np.array(pb.getLinkState(body, i, physicsClientId=client)[4]) for i in links}
@@ -92,7 +94,7 @@ def _worst_clearance(
             i, last = 0, None
             while i < len(fine):
                 sim.place(joints[i])
-                clearance = sim.human_clearance_m()
+                clearance = min(sim.human_clearance_m(), ClearanceBound.QUERY_M)
                 placed += 1
                 if last is not None:  # the bound between two placements, as measured
                     assert abs(clearance - last[1]) <= path[i] - path[last[0]] + 1e-6, (pair, i)
@@ -100,7 +102,8 @@ def _worst_clearance(
                 if clearance < worst[0]:
                     worst = (clearance, pair)
                 # the first millisecond after i the bound cannot certify (≥ i + 1)
-                i = max(i + 1, int(np.searchsorted(path, path[i] + clearance - floor_m, side="right")))
+                margin = clearance - floor_m - ClearanceBound.MARGIN_M  # pybullet's numerics
+                i = max(i + 1, int(np.searchsorted(path, path[i] + margin, side="right")))
     finally:
         sim.close()
     return worst[0], worst[1], total, placed
@@ -112,7 +115,7 @@ def test_clearance_from_the_human_sphere_holds_at_1_khz_in_simulation(library: L
     segments = [(pair, seg.t, seg.q, seg.duration_s) for pair, seg in library.segments.items()]
     floor = Limits().min_clearance_m
     worst, pair, total, placed = _worst_clearance(segments, floor)
-    print(f"\nsmallest clearance at 1 kHz: {worst:.3f} m on {pair} ({placed} of {total} ms placed)")
+    print(f"\nsmallest clearance placed: {worst:.3f} m on {pair} ({placed} of {total} ms placed)")
     assert total > 1_000_000  # every segment's every millisecond went through the loop
     assert worst >= floor
 
