@@ -220,15 +220,21 @@ def lsl_replay_cmd(
         bool, typer.Option(help="Hand, head and gaze as three streams, as devices send them.")
     ] = False,
     wait: Annotated[float, typer.Option(help="Seconds to wait for every stream to have a consumer.")] = 30.0,
+    rate: Annotated[
+        float, typer.Option(help="Send at this rate (Hz), each field interpolated between the frames.")
+    ] = 34.0,
 ) -> None:
     """Play a session out as Lab Streaming Layer streams at its own rate: the tracker's fields
     (labelled channels, LSL's clock) and the trials as JSON markers, for LabRecorder or
     ``serve tracker_bridge --source lsl``."""
     from services.dataio.lsl_replay import play
 
-    played = play(session, prefix=prefix, split=split, wait_s=wait, say=typer.echo)
+    if not 1.0 <= rate <= 1000.0:
+        raise typer.BadParameter(f"{rate!r}: a tracker's rate, 1-1000 Hz", param_hint="--rate")
+    played = play(session, prefix=prefix, split=split, wait_s=wait, say=typer.echo, rate_hz=rate)
     lag = sorted(played.push_lag_s)
     p99 = lag[min(len(lag) - 1, round(0.99 * (len(lag) - 1)))] if lag else 0.0
     typer.echo(
-        f"done: {played.frames} frames, {played.markers} markers; pushed late by p99 {p99 * 1e3:.2f} ms"
+        f"done: {played.samples} samples a stream, {played.markers} markers;"
+        f" pushed late by p99 {p99 * 1e3:.2f} ms"
     )

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
@@ -34,6 +34,7 @@ from schemas.lsl import (
 )
 from schemas.messages import TrackerFrame, TrialInfo
 from schemas.timing import FRAME_RATE_HZ
+from services.dataio.lsl_rate import RateSample, Values, frame_values, resampled
 from services.dataio.sessions import SessionFile, load_session
 
 LEAD_IN_S: Final = 0.2  # between the consumers being there and the first frame
@@ -60,20 +61,20 @@ class Outlet:
     fields: tuple[TrackerField, ...]
     outlet: pylsl.StreamOutlet
 
-    def push(self, frame: TrackerFrame, t: float) -> None:
+    def push(self, sample: Values, t: float) -> None:
         values: list[float] = []
         for f in self.fields:
-            value = getattr(frame, f.value)
+            value = sample.get(f)
             values.extend(value if value is not None else [math.nan] * len(LABELS[f]))
         self.outlet.push_sample(values, t)
 
 
 @dataclass
 class Played:
-    """What went out: frames and markers, and how late the frames were pushed (s)."""
+    """What went out: samples (per stream) and markers, and how late the samples were pushed (s)."""
 
     streams: list[str]
-    frames: int = 0
+    samples: int = 0
     markers: int = 0
     push_lag_s: list[float] = field(default_factory=list)
 
@@ -82,9 +83,11 @@ def fields_present(session: SessionFile) -> tuple[TrackerField, ...]:
     return tuple(f for f in TrackerField if any(getattr(fr, f.value) is not None for fr in session.frames))
 
 
-def numeric_outlet(name: str, kind: str, fields: Sequence[TrackerField], session: str) -> Outlet:
+def numeric_outlet(
+    name: str, kind: str, fields: Sequence[TrackerField], session: str, rate_hz: float = FRAME_RATE_HZ
+) -> Outlet:
     labels = [label for f in fields for label in LABELS[f]]
-    info = pylsl.StreamInfo(name, kind, len(labels), FRAME_RATE_HZ, pylsl.cf_double64, name)
+    info = pylsl.StreamInfo(name, kind, len(labels), rate_hz, pylsl.cf_double64, name)
     info.set_channel_labels(labels)
     info.set_channel_units([UNITS[f] for f in fields for _ in LABELS[f]])
     info.desc().append_child_value("session", session)
@@ -105,19 +108,23 @@ def play(
     split: bool = False,
     wait_s: float = 30.0,
     say: Callable[[str], None] = print,
+    rate_hz: float = FRAME_RATE_HZ,
 ) -> Played:
-    """Play ``path`` out in real time; waits up to ``wait_s`` for every stream to have a consumer."""
+    """Play ``path`` out in real time, its frames as a tracker at ``rate_hz`` sends them
+    (``lsl_rate.py``); waits up to ``wait_s`` for every stream to have a consumer."""
     session = load_session(path)
     present = fields_present(session)
     name = session.frames[0].session if session.frames else path.stem
     if split:
         outlets = [
-            numeric_outlet(stream_name(prefix, role), kind, [f for f in fields if f in present], name)
+            numeric_outlet(
+                stream_name(prefix, role), kind, [f for f in fields if f in present], name, rate_hz
+            )
             for role, (kind, fields) in SPLIT.items()
             if any(f in present for f in fields)
         ]
     else:
-        outlets = [numeric_outlet(stream_name(prefix, "tracker"), MOCAP_TYPE, present, name)]
+        outlets = [numeric_outlet(stream_name(prefix, "tracker"), MOCAP_TYPE, present, name, rate_hz)]
     markers = marker_outlet(stream_name(prefix, "trials"))
     played = Played([o.name for o in outlets] + [stream_name(prefix, "trials")])
     deadline = time.monotonic() + wait_s
@@ -128,28 +135,51 @@ def play(
         f"playing {path} ({len(session.frames)} frames, {len(session.trials)} trials)"
         f" on {', '.join(played.streams)}"
     )
-    frames = [e.message for e in session.events]
-    first = next((m.stamp for m in frames if isinstance(m, TrackerFrame)), 0.0)
+    messages = [e.message for e in session.events]
+    first = next((m.stamp for m in messages if isinstance(m, TrackerFrame)), 0.0)
     origin = pylsl.local_clock() + LEAD_IN_S - first
     last_t = origin + first
-    for i, message in enumerate(frames):
-        if isinstance(message, TrackerFrame):
-            last_t = origin + message.stamp
+    for item in schedule(messages, present, rate_hz):
+        if isinstance(item, RateSample):
+            last_t = origin + item.t
             delay = last_t - pylsl.local_clock()
             if delay > 0:
                 time.sleep(delay)
             for outlet in outlets:
-                outlet.push(message, last_t)
+                outlet.push(item.values, last_t)
             played.push_lag_s.append(max(pylsl.local_clock() - last_t, 0.0))
-            played.frames += 1
-        elif isinstance(message, TrialInfo):
+            played.samples += 1
+        else:
             # a start is stamped with its trial's first frame, an end with its last
-            upcoming = next((m.stamp for m in frames[i:] if isinstance(m, TrackerFrame)), None)
-            t = origin + upcoming if message.phase == "start" and upcoming is not None else last_t
-            markers.push_sample([marker_text(_marker(message))], t)
+            info, upcoming = item
+            t = origin + upcoming if info.phase == "start" and upcoming is not None else last_t
+            markers.push_sample([marker_text(_marker(info))], t)
             played.markers += 1
     time.sleep(LINGER_S)
     return played
+
+
+def schedule(
+    messages: Sequence[TrackerFrame | TrialInfo | object], fields: Sequence[TrackerField], rate_hz: float
+) -> Iterator[RateSample | tuple[TrialInfo, float | None]]:
+    """The session's messages in order: each run of frames between two trial messages as samples at
+    ``rate_hz``, each trial message with the stamp of the frame after it (None after the last)."""
+    run: list[TrackerFrame] = []
+    for i, message in enumerate(messages):
+        if isinstance(message, TrackerFrame):
+            run.append(message)
+        elif isinstance(message, TrialInfo):
+            yield from _samples(run, fields, rate_hz)
+            run = []
+            upcoming = next((m.stamp for m in messages[i:] if isinstance(m, TrackerFrame)), None)
+            yield message, upcoming
+    yield from _samples(run, fields, rate_hz)
+
+
+def _samples(run: Sequence[TrackerFrame], fields: Sequence[TrackerField], rate_hz: float) -> list[RateSample]:
+    if abs(rate_hz - FRAME_RATE_HZ) < 1e-9:  # the session's own rate: every frame as it was
+        return [RateSample(f.stamp, frame_values(f, fields)) for f in run]
+    return resampled(run, fields, rate_hz)
 
 
 def _marker(info: TrialInfo) -> TrialMarker:

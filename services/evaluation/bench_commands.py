@@ -152,6 +152,9 @@ def bench_lsl(
     split: Annotated[
         bool, typer.Option(help="Hand, head and gaze as three streams (lsl-replay --split).")
     ] = False,
+    rate: Annotated[
+        float, typer.Option(help="Play the tracker out at this rate (Hz): the bridge resamples it to 34 Hz.")
+    ] = 34.0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
 ) -> None:
     """A session played out over LSL into the five processes (--source lsl) and the ros2 adapter:
@@ -161,4 +164,4 @@ def bench_lsl(
     from services.evaluation.bench_lsl import bench_lsl as run
     from services.provenance import write_json
 
-    typer.echo(write_json(run(session or default_session(), split=split), json_out))
+    typer.echo(write_json(run(session or default_session(), split=split, rate_hz=rate), json_out))

@@ -30,6 +30,7 @@ from schemas.lsl import stream_name
 from schemas.messages import Message, TargetDecision, TrackerFrame, TrialInfo, TrialSummary
 from schemas.ros2 import topics
 from schemas.ros2.typestore import from_cdr
+from schemas.timing import FRAME_RATE_HZ
 from services.dataio.lsl_replay import play
 from services.dataio.mcap_files import stream_messages
 from services.dataio.rosbag2_export import export_rosbag2
@@ -45,11 +46,11 @@ LIBRARY = DEFAULT_CACHE / "trajectories-paper.npz"  # `hapticflow library` links
 Player = Callable[[Path, str], None]  # plays a session out on LSL streams named by the prefix
 
 
-def play_in_process(split: bool = False) -> Player:
+def play_in_process(split: bool = False, rate_hz: float = FRAME_RATE_HZ) -> Player:
     """A player that plays the session out from this process (``lsl_replay.play``)."""
 
     def player(session: Path, prefix: str) -> None:
-        play(session, prefix=prefix, split=split, wait_s=60.0, say=lambda _line: None)
+        play(session, prefix=prefix, split=split, wait_s=60.0, say=lambda _line: None, rate_hz=rate_hz)
 
     return player
 
@@ -119,11 +120,16 @@ def agreement(live: dict[int, list[int]], reference: dict[int, list[int]]) -> di
 
 
 def bench_lsl(
-    session: Path, player: Player | None = None, split: bool = False, timeout_s: float = 120.0
+    session: Path,
+    player: Player | None = None,
+    split: bool = False,
+    timeout_s: float = 120.0,
+    rate_hz: float = FRAME_RATE_HZ,
 ) -> dict[str, Any]:
     """``split``: the bridge reads the hand, head and gaze streams ``lsl-replay --split`` sends
-    (the player must send those), else the one tracker stream."""
-    player = player or play_in_process(split)
+    (the player must send those), else the one tracker stream; ``rate_hz``, the rate they are sent
+    at (a player given here must send at it)."""
+    player = player or play_in_process(split, rate_hz)
     roles = ("hand", "head", "gaze") if split else ("tracker",)
     loaded = load_session(session)
     prefix = f"hapticflow-bench-{os.getpid()}-{uuid.uuid4().hex[:6]}"  # LSL is machine-wide
@@ -173,6 +179,7 @@ def bench_lsl(
     return {
         "session": str(session),
         "streams": [stream_name("<prefix>", r) for r in roles],
+        "rate_hz": rate_hz,
         "played_s": round(played_s, 2),
         "frames_in_session": len(loaded.frames),
         "frames_recorded": counts["TrackerFrame"],

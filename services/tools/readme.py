@@ -977,10 +977,14 @@ def _ros_counts(r: dict[str, Any]) -> str:
 def _lsl_run(r: dict[str, Any]) -> str:
     lat, d = r["latency_ms"], r["decisions"]
     rates = list(r["frame_rate_hz"].values())
+    as_many = all(n == r["session_trial_frames"].get(t) for t, (n, _) in r["trial_frames"].items())
+    counts = (
+        "each trial's frames as many as the session's" if as_many else "some trials' frames not the session's"
+    )
     return (
         f"the recorder saw **{r['frames_recorded']} of {r['frames_in_session']} frames and"
-        f" {len(r['trials_recorded'])} of {r['trials_in_session']} trials**, each trial's frames as many as"
-        f" the session's, at {min(rates):.2f}–{max(rates):.2f} frames/s; from the outlet to the frame on the"
+        f" {len(r['trials_recorded'])} of {r['trials_in_session']} trials**, {counts},"
+        f" at {min(rates):.2f}–{max(rates):.2f} frames/s; from the outlet to the frame on the"
         f" bus **p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms** (max {lat['max']:.2f} ms, one machine's"
         f" clock); the decisions those of the session replayed in one process on"
         f" **{d['frames_agreeing']:.2%} of frames**, every trial's last"
@@ -989,15 +993,21 @@ def _lsl_run(r: dict[str, Any]) -> str:
 
 
 def lsl_in(src: Source) -> str:
-    one, split = src.json("lsl.json"), src.json("lsl-split.json")
+    one, split, fast = src.json("lsl.json"), src.json("lsl-split.json"), src.json("lsl-90hz.json")
+    period_ms = 1e3 / fast["rate_hz"]
     text = [
         f"Here, `{Path(one['session']).name}` played out by `hapticflow lsl-replay` as one stream into the"
         f" five processes (`--source lsl`): {_lsl_run(one)}. As three streams (`--split`: hand, head, gaze,"
         f" as a lab's devices send them), `{Path(split['session']).name}`: {_lsl_run(split)}.",
         "",
+        f"As a tracker at {fast['rate_hz']:g} Hz sends it (`--rate {fast['rate_hz']:g}`: each field"
+        f" interpolated between the session's frames; the bridge resamples it onto the 34 Hz grid),"
+        f" `{Path(fast['session']).name}`: {_lsl_run(fast)}. Its latency holds the wait for the tracker's"
+        f" first sample at or after each 34 Hz tick, up to one of its periods ({period_ms:.1f} ms).",
+        "",
         _ros_counts(one),
         "",
-        made_by(one, split),
+        made_by(one, split, fast),
     ]
     return "\n".join(text)
 
@@ -1057,7 +1067,10 @@ RENDERERS: dict[str, tuple[tuple[str, ...], Callable[[Source], str]]] = {
         replay,
     ),
     "latency": (("results/bench/latency-10min.json",), latency),
-    "lsl": (("results/bench/lsl.json", "results/bench/lsl-split.json"), lsl_in),
+    "lsl": (
+        ("results/bench/lsl.json", "results/bench/lsl-split.json", "results/bench/lsl-90hz.json"),
+        lsl_in,
+    ),
     "soak": (("results/bench/soak-10min.json",), soak),
     "scene": (("results/bench/latency-no-scene.json", "results/bench/latency-scene.json"), scene_cost),
     "view": (("results/bench/view.json",), view),
