@@ -152,7 +152,7 @@ bench: library
 	$(BIN)/hapticflow bench latency --seconds 600 --json $(BENCH)/latency-10min.json
 	$(BIN)/hapticflow bench lsl --json $(BENCH)/lsl.json
 	$(BIN)/hapticflow bench lsl --split --session sessions/synthetic/synthetic-p01.mcap --json $(BENCH)/lsl-split.json
-	$(BIN)/hapticflow bench lsl --rate 90 --json $(BENCH)/lsl-90hz.json
+	$(BIN)/hapticflow bench lsl --rate 90 --split --session sessions/synthetic/synthetic-p01.mcap --json $(BENCH)/lsl-90hz.json
 	$(BIN)/hapticflow bench soak --minutes 10 --json $(BENCH)/soak-10min.json
 	$(BIN)/hapticflow bench latency --seconds 60 --no-scene-3d --json $(BENCH)/latency-no-scene.json
 	$(BIN)/hapticflow bench latency --seconds 60 --json $(BENCH)/latency-scene.json

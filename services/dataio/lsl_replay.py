@@ -4,7 +4,8 @@ What a lab's scene and trackers would publish: the tracker's fields as one numer
 (``<prefix>-tracker``, type MoCap) or split as devices publish them (``<prefix>-hand`` and
 ``<prefix>-head``, MoCap; ``<prefix>-gaze``, Gaze), every channel labelled as ``schemas/lsl.py``
 says, and the trials as JSON markers (``<prefix>-trials``, Markers). Each frame is pushed at its
-own time on LSL's clock (``local_clock``), the session's spacing kept; an absent field is NaN. A
+own time on LSL's clock (``local_clock``), the session's spacing kept; an absent field is NaN. At
+another ``rate_hz`` the frames go out as a tracker at that rate samples them (``lsl_rate.py``). A
 trial's start marker goes out as soon as the trial before has ended, stamped with its first
 frame's time (a marker names when, not when it was sent), its end marker right after its last
 frame. LabRecorder records them as any other streams; ``--source lsl`` reads them back.
@@ -34,7 +35,7 @@ from schemas.lsl import (
 )
 from schemas.messages import TrackerFrame, TrialInfo
 from schemas.timing import FRAME_RATE_HZ
-from services.dataio.lsl_rate import RateSample, Values, frame_values, resampled
+from services.dataio.lsl_rate import RateSample, Values, check_rate, frame_values, resampled
 from services.dataio.sessions import SessionFile, load_session
 
 LEAD_IN_S: Final = 0.2  # between the consumers being there and the first frame
@@ -112,6 +113,7 @@ def play(
 ) -> Played:
     """Play ``path`` out in real time, its frames as a tracker at ``rate_hz`` sends them
     (``lsl_rate.py``); waits up to ``wait_s`` for every stream to have a consumer."""
+    check_rate(rate_hz)
     session = load_session(path)
     present = fields_present(session)
     name = session.frames[0].session if session.frames else path.stem
@@ -136,10 +138,11 @@ def play(
         f" on {', '.join(played.streams)}"
     )
     messages = [e.message for e in session.events]
+    items = list(schedule(messages, present, rate_hz))  # before the clock starts: a trial takes ms
     first = next((m.stamp for m in messages if isinstance(m, TrackerFrame)), 0.0)
     origin = pylsl.local_clock() + LEAD_IN_S - first
     last_t = origin + first
-    for item in schedule(messages, present, rate_hz):
+    for item in items:
         if isinstance(item, RateSample):
             last_t = origin + item.t
             delay = last_t - pylsl.local_clock()
@@ -160,7 +163,7 @@ def play(
 
 
 def schedule(
-    messages: Sequence[TrackerFrame | TrialInfo | object], fields: Sequence[TrackerField], rate_hz: float
+    messages: Sequence[object], fields: Sequence[TrackerField], rate_hz: float
 ) -> Iterator[RateSample | tuple[TrialInfo, float | None]]:
     """The session's messages in order: each run of frames between two trial messages as samples at
     ``rate_hz``, each trial message with the stamp of the frame after it (None after the last)."""

@@ -197,7 +197,13 @@ def bench_lsl(
             "max": max(lat_ms, default=None),
             "n": len(lat_ms),
             "what": "frame received on the bus (a Zenoh subscriber) minus its LSL timestamp: the time"
-            " the outlet pushed it, on LSL's clock corrected onto the receiver's (one machine)",
+            " the outlet pushed it, on LSL's clock corrected onto the receiver's (one machine)"
+            + (
+                ""
+                if abs(rate_hz - FRAME_RATE_HZ) < 1e-9
+                else f"; at {rate_hz:g} Hz the frame is a 34 Hz tick the bridge resampled onto, stamped"
+                " with the tick: this holds the wait for the tracker's first sample at or after it"
+            ),
         },
         "messages": dict(sorted(counts.items())),
         "decisions": agreement(decisions_by_trial(recorded), reference),

@@ -977,18 +977,25 @@ def _ros_counts(r: dict[str, Any]) -> str:
 def _lsl_run(r: dict[str, Any]) -> str:
     lat, d = r["latency_ms"], r["decisions"]
     rates = list(r["frame_rate_hz"].values())
-    as_many = all(n == r["session_trial_frames"].get(t) for t, (n, _) in r["trial_frames"].items())
-    counts = (
-        "each trial's frames as many as the session's" if as_many else "some trials' frames not the session's"
-    )
+    ref = r["session_trial_frames"]
+    short = [f"trial {t}: {n} of {ref.get(t)}" for t, (n, _) in r["trial_frames"].items() if n != ref.get(t)]
+    counts = "each trial's frames as many as the session's" + (f" but {', '.join(short)}" if short else "")
+    n, of = d["finals_equal"], d["trials"]
+    finals = f"every trial's last ({n} of {of})" if n == of else f"the last of {n} of {of} trials"
     return (
         f"the recorder saw **{r['frames_recorded']} of {r['frames_in_session']} frames and"
         f" {len(r['trials_recorded'])} of {r['trials_in_session']} trials**, {counts},"
         f" at {min(rates):.2f}–{max(rates):.2f} frames/s; from the outlet to the frame on the"
         f" bus **p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms** (max {lat['max']:.2f} ms, one machine's"
         f" clock); the decisions those of the session replayed in one process on"
-        f" **{d['frames_agreeing']:.2%} of frames**, every trial's last"
-        f" ({d['finals_equal']} of {d['trials']})"
+        f" **{d['frames_agreeing']:.2%} of frames**, {finals}"
+    )
+
+
+def _streams(r: dict[str, Any]) -> str:
+    n = len(r["streams"])
+    return (
+        "one stream" if n == 1 else f"{n} streams ({', '.join(s.rsplit('-', 1)[-1] for s in r['streams'])})"
     )
 
 
@@ -1000,10 +1007,12 @@ def lsl_in(src: Source) -> str:
         f" five processes (`--source lsl`): {_lsl_run(one)}. As three streams (`--split`: hand, head, gaze,"
         f" as a lab's devices send them), `{Path(split['session']).name}`: {_lsl_run(split)}.",
         "",
-        f"As a tracker at {fast['rate_hz']:g} Hz sends it (`--rate {fast['rate_hz']:g}`: each field"
-        f" interpolated between the session's frames; the bridge resamples it onto the 34 Hz grid),"
-        f" `{Path(fast['session']).name}`: {_lsl_run(fast)}. Its latency holds the wait for the tracker's"
-        f" first sample at or after each 34 Hz tick, up to one of its periods ({period_ms:.1f} ms).",
+        f"At {fast['rate_hz']:g} Hz, as {_streams(fast)} at that rate"
+        f" (`--rate {fast['rate_hz']:g}`: each field interpolated between the session's frames; the bridge"
+        f" resamples them onto the 34 Hz grid), `{Path(fast['session']).name}`: {_lsl_run(fast)}. A frame"
+        f" is then a 34 Hz tick, stamped with it: its latency holds the wait for the hand's first sample"
+        f" at or after the tick, up to one of its periods ({period_ms:.1f} ms); and its values are the"
+        f" motion at the tick, which a session's frames, spaced as their tracker sent them, need not be on.",
         "",
         _ros_counts(one),
         "",

@@ -55,13 +55,32 @@ def test_a_quaternion_takes_the_shorter_way_and_unit_fields_stay_unit() -> None:
     assert g == pytest.approx((half, half, 0.0))
 
 
-def test_a_field_absent_from_either_frame_is_absent_between_them() -> None:
+def test_a_field_absent_from_either_frame_is_absent_between_them_and_a_frame_keeps_its_own() -> None:
     a = frame(0, 0.0, gaze_direction=(1.0, 0.0, 0.0))
     b = frame(1, FRAME_PERIOD_S)
-    out = resampled([a, b], [HAND, GAZE], 120.0)
-    assert out[0].values[GAZE] is None or out[0].t == a.stamp
-    assert all(s.values[GAZE] is None for s in out if s.t > a.stamp)
+    c = frame(2, 2 * FRAME_PERIOD_S, gaze_direction=(0.0, 1.0, 0.0))
+    out = resampled([a, b, c], [HAND, GAZE], 68.0)  # on a, between, on b, between, on c
+    assert [s.t for s in out] == pytest.approx([k * FRAME_PERIOD_S / 2 for k in range(5)])
+    assert [s.values[GAZE] for s in out] == [(1.0, 0.0, 0.0), None, None, None, (0.0, 1.0, 0.0)]
     assert all(s.values[HAND] is not None for s in out)
+
+
+def test_one_frame_is_one_sample_and_a_grid_just_short_of_the_last_frame_ends_on_it() -> None:
+    (only,) = resampled([frame(0, 5.0)], [HAND], 90.0)
+    assert only.t == 5.0 and only.values[HAND] == (0.0, 0.0, 1.0)
+    last = 3 / 90 - 5e-10  # the third grid point rounds past it: it is the last frame's stamp
+    out = resampled([frame(0, 0.0), frame(1, last)], [HAND], 90.0)
+    assert [s.t for s in out][-1] == last and len(out) == 4
+    out = resampled([frame(0, 0.0), frame(1, 3 / 90 + 2e-9)], [HAND], 90.0)
+    assert len(out) == 4 and out[-1].t == 3 / 90 + 2e-9  # no second sample 2 ns after the grid's
+
+
+def test_stamps_that_do_not_increase_and_rates_no_tracker_has_are_refused_by_name() -> None:
+    with pytest.raises(ValueError, match=r"frame seq 1 at 0\.0 s: not after seq 0 at 0\.5 s"):
+        resampled([frame(0, 0.5), frame(1, 0.0)], [HAND], 90.0)
+    for rate in (0.0, -90.0, math.nan, 5000.0):
+        with pytest.raises(ValueError, match="a tracker's rate is 1-1000 Hz"):
+            resampled([frame(0, 0.0)], [HAND], rate)
 
 
 def test_the_schedule_at_34_hz_is_every_frame_as_it_was_and_markers_name_the_next_frame() -> None:
