@@ -120,14 +120,15 @@ def timed_status(session: zenoh.Session, service: str) -> tuple[ServiceStatus, f
 
 def refusal_s(watch: Watcher, payload: bytes) -> float:
     """The node's refusal path in this process, as a service takes it (the length check, the
-    decode where the length passes, the counting and the once-per-burst log)."""
-    started = time.perf_counter()
+    decode where the length passes, the counting and the once-per-burst log): its cost, the CPU
+    time of this thread, which another process busy on the machine (a second test) does not add to."""
+    started = time.thread_time()
     try:
         check_size(len(payload), TrackerFrame)
         decode(payload, TrackerFrame)
     except DecodeError as err:
         watch.node.reject(KEY, err)
-    return time.perf_counter() - started
+    return time.thread_time() - started
 
 
 def test_hostile_payloads_are_cheap_to_refuse(tmp_path: Path, endpoint: str) -> None:
@@ -237,5 +238,5 @@ def put_one(w: Watcher, sender: zenoh.Session, hostile: Hostile, counted: dict[s
         f"{hostile.name:37} {len(hostile.payload) / MB:4.1f} MB {hostile.reason:21}"
         f" put {put_s * 1e3:3.0f} ms, status in {answer_s * 1e3:4.1f} ms,"
         f" {what} counted {counted_s * 1e3:4.0f} ms after the put,"
-        f" refused in process in {in_process * 1e3:.3f} ms"
+        f" refused in process in {in_process * 1e3:.3f} ms of CPU"
     )
