@@ -153,9 +153,9 @@ def test_a_huge_payload_is_refused_by_size_and_the_stream_goes_on(router: str, c
         raw.put(key, encode(frame(cell, 2)))
         # both arrive before they are handled, so one poll times the refusal and the frame after it
         wait_until(lambda: b._inbox.qsize() >= 2, 10, "the huge payload and the next frame queued")
-        started = time.perf_counter()
+        started = time.thread_time()  # its cost: CPU, which another busy process does not add to
         b.poll(0.0)
-        handled_s = time.perf_counter() - started
+        handled_s = time.thread_time() - started
         assert [m.seq for m, _ in inbox.items] == [1, 2]
         assert b.rejected == {"too_large": 1}, b.rejected
         assert b.status().last_rejection is not None and "for TrackerFrame (at most 65536)" in str(
