@@ -10,3 +10,6 @@ from typing import Final
 
 FRAME_RATE_HZ: Final = 34.0  # the tracker's rate (the paper's VR frame loop)
 FRAME_PERIOD_S: Final = 1.0 / FRAME_RATE_HZ  # the nominal time between two tracker frames, s
+# A tracker's rate, from a slow head tracker to a 1 kHz motion-capture system (lsl-replay --rate)
+MIN_TRACKER_RATE_HZ: Final = 1.0
+MAX_TRACKER_RATE_HZ: Final = 1000.0

@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from schemas.timing import FRAME_RATE_HZ
+from schemas.timing import FRAME_RATE_HZ, MAX_TRACKER_RATE_HZ, MIN_TRACKER_RATE_HZ
 from services.dataio.errors import BadFile
 
 sessions_app = typer.Typer(help="Recorded sessions: generate, import, inspect.", no_args_is_help=True)
@@ -222,22 +222,22 @@ def lsl_replay_cmd(
     ] = False,
     wait: Annotated[float, typer.Option(help="Seconds to wait for every stream to have a consumer.")] = 30.0,
     rate: Annotated[
-        float, typer.Option(help="Send at this rate (Hz), each field interpolated between the frames.")
+        float,
+        typer.Option(
+            help="Send at this rate (Hz), each field interpolated between the frames.",
+            min=MIN_TRACKER_RATE_HZ,
+            max=MAX_TRACKER_RATE_HZ,
+        ),
     ] = FRAME_RATE_HZ,
 ) -> None:
     """Play a session out as Lab Streaming Layer streams at its own rate (or ``--rate``'s): the
     tracker's fields (labelled channels, LSL's clock) and the trials as JSON markers, for
     LabRecorder or ``serve tracker_bridge --source lsl``."""
-    from services.dataio.lsl_rate import check_rate
     from services.dataio.lsl_replay import play
 
     try:
-        check_rate(rate)
-    except ValueError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--rate") from exc
-    try:
         played = play(session, prefix=prefix, split=split, wait_s=wait, say=typer.echo, rate_hz=rate)
-    except ValueError as exc:  # a session whose frames cannot be sent at that rate
+    except ValueError as exc:  # a NaN rate, or a session whose frames cannot be sent at it
         typer.echo(f"lsl-replay: {exc}", err=True)
         raise typer.Exit(2) from exc
     lag = sorted(played.push_lag_s)

@@ -18,13 +18,13 @@ from typing import Final
 
 from schemas.lsl import TrackerField
 from schemas.messages import TrackerFrame
+from schemas.timing import FRAME_RATE_HZ, MAX_TRACKER_RATE_HZ, MIN_TRACKER_RATE_HZ
 
 Values = dict[TrackerField, tuple[float, ...] | None]
 UNIT_FIELDS: Final = (TrackerField.HEAD_ORIENTATION, TrackerField.GAZE_DIRECTION)
 # A grid point this near a frame's stamp is on it (near the last frame's, it is that stamp): float
 # rounding of k / rate (≤ 1e-9 s in an hour of session) is far below, a 1 kHz period far above.
 ON_GRID_S: Final = 1e-6
-RATE_RANGE_HZ: Final = (1.0, 1000.0)  # a tracker's, from a slow head tracker to a 1 kHz mocap
 
 
 @dataclass(frozen=True)
@@ -37,10 +37,15 @@ class RateSample:
 
 def check_rate(rate_hz: float) -> float:
     """``rate_hz`` if it is a tracker's rate, else a ValueError naming it."""
-    low, high = RATE_RANGE_HZ
+    low, high = MIN_TRACKER_RATE_HZ, MAX_TRACKER_RATE_HZ
     if not low <= rate_hz <= high:  # NaN too
         raise ValueError(f"rate {rate_hz!r} Hz: a tracker's rate is {low:g}-{high:g} Hz")
     return rate_hz
+
+
+def at_session_rate(rate_hz: float) -> bool:
+    """Whether ``rate_hz`` is the sessions' own (each frame goes out as it was, not resampled)."""
+    return abs(rate_hz - FRAME_RATE_HZ) < 1e-9
 
 
 def frame_values(frame: TrackerFrame, fields: Sequence[TrackerField]) -> Values:

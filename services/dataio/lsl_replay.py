@@ -35,7 +35,7 @@ from schemas.lsl import (
 )
 from schemas.messages import TrackerFrame, TrialInfo
 from schemas.timing import FRAME_RATE_HZ
-from services.dataio.lsl_rate import RateSample, Values, check_rate, frame_values, resampled
+from services.dataio.lsl_rate import RateSample, Values, at_session_rate, check_rate, frame_values, resampled
 from services.dataio.sessions import SessionFile, load_session
 
 LEAD_IN_S: Final = 0.2  # between the consumers being there and the first frame
@@ -180,7 +180,7 @@ def schedule(
 
 
 def _samples(run: Sequence[TrackerFrame], fields: Sequence[TrackerField], rate_hz: float) -> list[RateSample]:
-    if abs(rate_hz - FRAME_RATE_HZ) < 1e-9:  # the session's own rate: every frame as it was
+    if at_session_rate(rate_hz):
         return [RateSample(f.stamp, frame_values(f, fields)) for f in run]
     return resampled(run, fields, rate_hz)
 

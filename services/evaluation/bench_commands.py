@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from schemas.timing import FRAME_RATE_HZ
+from schemas.timing import FRAME_RATE_HZ, MAX_TRACKER_RATE_HZ, MIN_TRACKER_RATE_HZ
 
 bench_app = typer.Typer(help="Benchmarks: print and save figures.", no_args_is_help=True)
 
@@ -155,20 +155,20 @@ def bench_lsl(
         bool, typer.Option(help="Hand, head and gaze as three streams (lsl-replay --split).")
     ] = False,
     rate: Annotated[
-        float, typer.Option(help="Play the tracker out at this rate (Hz): the bridge resamples it to 34 Hz.")
+        float,
+        typer.Option(
+            help="Play the tracker out at this rate (Hz): the bridge resamples it to 34 Hz.",
+            min=MIN_TRACKER_RATE_HZ,
+            max=MAX_TRACKER_RATE_HZ,
+        ),
     ] = FRAME_RATE_HZ,
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the figures here.")] = None,
 ) -> None:
     """A session played out over LSL into the five processes (--source lsl) and the ros2 adapter:
     what the recorder saw, the latency from the outlet to the frame on the bus, the decisions
     against a replay, the ROS 2 payloads and the rosbag2 export counted."""
-    from services.dataio.lsl_rate import check_rate
     from services.evaluation.bench_live import default_session
     from services.evaluation.bench_lsl import bench_lsl as run
     from services.provenance import write_json
 
-    try:
-        check_rate(rate)  # before the processes start
-    except ValueError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--rate") from exc
     typer.echo(write_json(run(session or default_session(), split=split, rate_hz=rate), json_out))

@@ -31,6 +31,7 @@ from schemas.messages import Message, TargetDecision, TrackerFrame, TrialInfo, T
 from schemas.ros2 import topics
 from schemas.ros2.typestore import from_cdr
 from schemas.timing import FRAME_RATE_HZ
+from services.dataio.lsl_rate import at_session_rate, check_rate
 from services.dataio.lsl_replay import play
 from services.dataio.mcap_files import stream_messages
 from services.dataio.rosbag2_export import export_rosbag2
@@ -129,6 +130,7 @@ def bench_lsl(
     """``split``: the bridge reads the hand, head and gaze streams ``lsl-replay --split`` sends
     (the player must send those), else the one tracker stream; ``rate_hz``, the rate they are sent
     at (a player given here must send at it)."""
+    check_rate(rate_hz)  # before the processes start
     player = player or play_in_process(split, rate_hz)
     roles = ("hand", "head", "gaze") if split else ("tracker",)
     loaded = load_session(session)
@@ -200,7 +202,7 @@ def bench_lsl(
             " the outlet pushed it, on LSL's clock corrected onto the receiver's (one machine)"
             + (
                 ""
-                if abs(rate_hz - FRAME_RATE_HZ) < 1e-9
+                if at_session_rate(rate_hz)
                 else f"; at {rate_hz:g} Hz the frame is a 34 Hz tick the bridge resampled onto, stamped"
                 " with the tick: this holds the wait for the tracker's first sample at or after it"
             ),
