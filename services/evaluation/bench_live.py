@@ -117,10 +117,17 @@ def bench_latency(
             "--sessions", str(session or default_session()),
         )  # fmt: skip
         started = time.monotonic()
+        cpu_at_start = {name: cpu_seconds(proc.pid) for name, proc in stack.procs.items()}
         while time.monotonic() - started < seconds:
             if bridge.poll() is not None:
                 raise RuntimeError(f"the bridge stopped:\n{stack.log('bridge')[-2000:]}")
             time.sleep(0.5)
+        ran_s = time.monotonic() - started
+        cpu_share: dict[str, float] = {}  # of one core over the run at 34 Hz (the bridge's start-up in it)
+        for name, proc in stack.procs.items():
+            first, last = cpu_at_start[name], cpu_seconds(proc.pid)
+            if first is not None and last is not None:
+                cpu_share[name] = round((last - first) / ran_s, 3)
         stack.stop("bridge")
         time.sleep(1.0)  # the last frames' answers reach the recorder
         recorder_cpu_s = cpu_seconds(stack.procs["recorder"].pid)
@@ -140,6 +147,7 @@ def bench_latency(
             "hops": run.hops(),
             # what recording costs: the recorder's CPU over the run, the file's size per minute
             "recorder_cpu_s": recorder_cpu_s,
+            "cpu_share": cpu_share,
             "scene_3d": scene_3d,
             "recording_mb_per_min": recording.stat().st_size / 1e6 / (seconds / 60.0),
             "clock": "time.time() in each process, one machine: frame published (bridge), prediction "
