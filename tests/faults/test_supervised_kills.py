@@ -115,10 +115,12 @@ def test_kill_9_each_service_under_supervisord(tmp_path: Path) -> None:
     )
     assert late_predictions <= 1, [(d.frame_seq, d.fallback_reason) for d in outage[:5]]
     # no predictor (or its deadline); just as its token comes back, the restarted one's window is
-    # still filling ("prediction_not_valid")
+    # still filling ("prediction_not_valid"), or on a slow machine it has not answered yet: its token
+    # with nothing behind it ("predictor_silent", the selector's name for that since issue 13)
     assert all(
         d.fallback_reason
-        and {"no_predictor", "deadline", "prediction_not_valid"} & set(d.fallback_reason.split("; "))
+        and {"no_predictor", "deadline", "prediction_not_valid", "predictor_silent"}
+        & set(d.fallback_reason.split("; "))
         for d in outage
         if d.fallback
     ), reasons
